@@ -1,0 +1,369 @@
+"""The companion's one configuration schema: typed, frozen dataclasses loaded from YAML.
+
+Every key is optional; the defaults below are the documented defaults (``config/companion.yaml``
+repeats them with comments, and a test keeps the two in step). Unknown keys, wrong types and
+out-of-range values raise :class:`ConfigError`, whose message names the file and the key path,
+e.g. ``config.yaml: safety.radius_m: must be > 0, got -5``.
+
+No other module reads YAML or environment variables for configuration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A configuration (or scenario) file is invalid. ``str()`` is a one-line message that names
+    the file, the key path and what was expected."""
+
+    def __init__(self, message: str, *, source: str = "", key: str = "") -> None:
+        self.source = source
+        self.key = key
+        self.reason = message
+        prefix = ": ".join(p for p in (source, key) if p)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+def _check(cond: bool, key: str, message: str) -> None:
+    if not cond:
+        raise ConfigError(message, key=key)
+
+
+# --------------------------------------------------------------------------------------------
+# Sections
+
+
+@dataclass(frozen=True, kw_only=True)
+class MavlinkConfig:
+    connect: str = "udpout:127.0.0.1:14555"  # where the autopilot (or sim-vehicle) listens
+    system_id: int = 1  # our system id: the vehicle's, as a companion computer
+    component_id: int = 196  # MAV_COMP_ID_OBSTACLE_AVOIDANCE
+    target_system: int = 0  # 0: take the system id of the first autopilot heartbeat
+    target_component: int = 1
+    heartbeat_timeout_s: float = 5.0  # no vehicle heartbeat this long -> link lost
+    signing_key_file: str | None = None  # 32-byte key (raw or 64 hex chars); enables signing
+    tlog_file: str | None = None  # record every message in and out (.tlog)
+    trusted_traffic_sources: tuple[int, ...] = ()  # system ids allowed to send traffic; () = vehicle only
+
+    def __post_init__(self) -> None:
+        _check(1 <= self.system_id <= 255, "system_id", f"must be 1..255, got {self.system_id}")
+        _check(1 <= self.component_id <= 255, "component_id", f"must be 1..255, got {self.component_id}")
+        _check(0 <= self.target_system <= 255, "target_system", f"must be 0..255, got {self.target_system}")
+        _check(self.heartbeat_timeout_s > 0, "heartbeat_timeout_s", f"must be > 0, got {self.heartbeat_timeout_s}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SafetyConfig:
+    radius_m: float = 150.0  # RS: radius of the safety sphere (or the cylinder's horizontal radius)
+    volume: Literal["sphere", "cylinder"] = "sphere"
+    height_m: float = 50.0  # cylinder half-height: it extends this far above and below us
+    lookahead_s: float = 60.0
+    horizontal_margin_m: float = 0.0  # sensor-error gap added to the horizontal extent
+    vertical_margin_m: float = 0.0  # altimetry-error gap added to the vertical extent
+    advisory_s: float = 60.0  # time to entry at or below which a conflict is an advisory
+    corrective_s: float = 35.0  # ... corrective
+    warning_s: float = 20.0  # ... warning
+    hysteresis_s: float = 3.0  # a level drops only once time to entry exceeds its threshold by this
+
+    def __post_init__(self) -> None:
+        for name in ("radius_m", "height_m", "lookahead_s"):
+            v = getattr(self, name)
+            _check(v > 0 and math.isfinite(v), name, f"must be a finite number > 0, got {v}")
+        for name in ("horizontal_margin_m", "vertical_margin_m", "hysteresis_s"):
+            v = getattr(self, name)
+            _check(v >= 0 and math.isfinite(v), name, f"must be a finite number >= 0, got {v}")
+        _check(
+            0 < self.warning_s <= self.corrective_s <= self.advisory_s,
+            "warning_s",
+            "alert thresholds must satisfy 0 < warning_s <= corrective_s <= advisory_s, got "
+            f"{self.warning_s}, {self.corrective_s}, {self.advisory_s}",
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class VehicleConfig:
+    type: Literal["fixed_wing", "multirotor"] = "fixed_wing"
+    cruise_speed_mps: float = 20.0
+    min_speed_mps: float = 14.0
+    max_speed_mps: float = 30.0
+    max_bank_deg: float = 35.0
+    max_climb_mps: float = 5.0
+    max_descent_mps: float = 4.0
+    min_alt_m: float = 30.0  # altitude floor relative to home for avoidance waypoints
+    max_alt_m: float = 400.0  # altitude ceiling relative to home
+    acceptance_radius_m: float = 30.0  # waypoint acceptance radius the autopilot uses
+
+    def __post_init__(self) -> None:
+        for name in ("cruise_speed_mps", "max_speed_mps", "max_climb_mps", "max_descent_mps", "acceptance_radius_m"):
+            v = getattr(self, name)
+            _check(v > 0 and math.isfinite(v), name, f"must be a finite number > 0, got {v}")
+        _check(self.min_speed_mps >= 0, "min_speed_mps", f"must be >= 0, got {self.min_speed_mps}")
+        _check(
+            self.min_speed_mps <= self.max_speed_mps,
+            "min_speed_mps",
+            f"must be <= max_speed_mps ({self.max_speed_mps}), got {self.min_speed_mps}",
+        )
+        _check(
+            self.min_speed_mps <= self.cruise_speed_mps <= self.max_speed_mps,
+            "cruise_speed_mps",
+            f"must lie in [min_speed_mps, max_speed_mps] = [{self.min_speed_mps}, {self.max_speed_mps}], "
+            f"got {self.cruise_speed_mps}",
+        )
+        _check(0 < self.max_bank_deg < 90, "max_bank_deg", f"must be in (0, 90) degrees, got {self.max_bank_deg}")
+        _check(self.min_alt_m < self.max_alt_m, "min_alt_m", f"must be < max_alt_m ({self.max_alt_m}), got {self.min_alt_m}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlannerConfig:
+    strategy: Literal["seed", "optimal", "none"] = "optimal"
+    cycle_hz: float = 2.0  # decision cycle rate
+    lateral_offsets_m: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0, 4.5)  # in multiples of RS
+    altitude_offsets_m: tuple[float, ...] = (1.0, 1.5, 2.5)  # in multiples of the vertical extent
+    speed_factors: tuple[float, ...] = (0.75, 1.3)  # of cruise speed, clamped to the limits
+    side_change_penalty: float = 0.3  # cost (in fractions of the nominal leg) of reversing sides
+    clear_margin_s: float = 5.0  # threats must be diverging for this long before restoring
+
+    def __post_init__(self) -> None:
+        _check(0 < self.cycle_hz <= 50, "cycle_hz", f"must be in (0, 50], got {self.cycle_hz}")
+        for name in ("lateral_offsets_m", "altitude_offsets_m", "speed_factors"):
+            vals = getattr(self, name)
+            _check(all(v > 0 and math.isfinite(v) for v in vals), name, f"entries must be finite and > 0, got {list(vals)}")
+        _check(self.side_change_penalty >= 0, "side_change_penalty", f"must be >= 0, got {self.side_change_penalty}")
+        _check(self.clear_margin_s >= 0, "clear_margin_s", f"must be >= 0, got {self.clear_margin_s}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrackingConfig:
+    stale_after_s: float = 3.0  # no report this long: the track is coasting (dead-reckoned)
+    drop_after_s: float = 10.0  # no report this long: the track is dropped
+    max_speed_mps: float = 350.0  # plausibility ceiling on reported/estimated speed
+    max_tracks: int = 20000  # hard bound on memory: beyond it the oldest tracks are evicted
+    own_icao: int | None = None  # our own ADS-B address, ignored as traffic
+    position_sigma_m: float = 10.0  # assumed report position uncertainty (1-sigma)
+    coast_sigma_growth_mps: float = 5.0  # uncertainty growth while coasting
+
+    def __post_init__(self) -> None:
+        _check(self.stale_after_s > 0, "stale_after_s", f"must be > 0, got {self.stale_after_s}")
+        _check(
+            self.drop_after_s >= self.stale_after_s,
+            "drop_after_s",
+            f"must be >= stale_after_s ({self.stale_after_s}), got {self.drop_after_s}",
+        )
+        _check(self.max_speed_mps > 0, "max_speed_mps", f"must be > 0, got {self.max_speed_mps}")
+        _check(self.max_tracks >= 1, "max_tracks", f"must be >= 1, got {self.max_tracks}")
+        _check(self.own_icao is None or 0 < self.own_icao < 2**24, "own_icao", f"must be a 24-bit address, got {self.own_icao}")
+        _check(self.position_sigma_m >= 0, "position_sigma_m", f"must be >= 0, got {self.position_sigma_m}")
+        _check(self.coast_sigma_growth_mps >= 0, "coast_sigma_growth_mps", f"must be >= 0, got {self.coast_sigma_growth_mps}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MissionConfig:
+    state_file: str = "companion-state.json"  # operator mission + avoidance state, written atomically
+    step_timeout_s: float = 1.5  # mission protocol: time to wait for each answer
+    max_retries: int = 5  # mission protocol: resends before a transfer fails
+    verify_uploads: bool = True  # download back after every upload and compare
+
+    def __post_init__(self) -> None:
+        _check(self.step_timeout_s > 0, "step_timeout_s", f"must be > 0, got {self.step_timeout_s}")
+        _check(0 <= self.max_retries <= 100, "max_retries", f"must be 0..100, got {self.max_retries}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoggingConfig:
+    level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
+    events_file: str | None = None  # JSON lines of decisions (also --events)
+
+
+@dataclass(frozen=True, kw_only=True)
+class CompanionConfig:
+    mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    logging: LoggingConfig = field(default_factory=LoggingConfig)
+
+
+# --------------------------------------------------------------------------------------------
+# Generic typed loader (shared with sim_vehicle's scenario schema)
+
+
+def _type_name(tp: Any) -> str:
+    origin = get_origin(tp)
+    if origin is Literal:
+        return " | ".join(repr(a) for a in get_args(tp))
+    if origin in (Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in get_args(tp))
+    if origin is tuple:
+        return f"list of {_type_name(get_args(tp)[0])}"
+    if tp is type(None):
+        return "null"
+    if dataclasses.is_dataclass(tp):
+        return "mapping"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _coerce(tp: Any, value: Any, key: str) -> Any:
+    origin = get_origin(tp)
+    if origin is Literal:
+        if value not in get_args(tp):
+            raise ConfigError(f"must be one of {_type_name(tp)}, got {value!r}", key=key)
+        return value
+    if origin in (Union, types.UnionType):
+        args = get_args(tp)
+        if value is None:
+            if type(None) in args:
+                return None
+            raise ConfigError(f"must be {_type_name(tp)}, got null", key=key)
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(a, value, key)
+            except ConfigError as exc:
+                errors.append(exc)
+        raise ConfigError(f"must be {_type_name(tp)}, got {value!r}", key=key)
+    if origin is tuple:
+        (elem, _ellipsis) = get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"must be a list, got {value!r}", key=key)
+        return tuple(_coerce(elem, v, f"{key}[{i}]") for i, v in enumerate(value))
+    if dataclasses.is_dataclass(tp):
+        return build_dataclass(tp, value, key)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"must be true or false, got {value!r}", key=key)
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"must be an integer, got {value!r}", key=key)
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"must be a number, got {value!r}", key=key)
+        v = float(value)
+        if not math.isfinite(v):
+            raise ConfigError(f"must be a finite number, got {value!r}", key=key)
+        return v
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"must be a string, got {value!r}", key=key)
+        return value
+    if tp is Any:
+        return value
+    raise TypeError(f"unsupported config type {tp!r} at {key}")  # a schema bug, not user input
+
+
+def build_dataclass(cls: type, data: Any, key: str = "") -> Any:
+    """Build dataclass ``cls`` from a mapping, checking keys and types; errors name ``key``."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"must be a mapping, got {type(data).__name__} {data!r}", key=key or "(top level)")
+    hints = get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    for k in data:
+        if k not in fields:
+            known = ", ".join(sorted(fields))
+            raise ConfigError(f"unknown key (expected one of: {known})", key=_join(key, str(k)))
+    kwargs = {}
+    for name, value in data.items():
+        kwargs[name] = _coerce(hints[name], value, _join(key, name))
+    missing = [
+        n
+        for n, f in fields.items()
+        if n not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]
+    if missing:
+        raise ConfigError("required key missing", key=_join(key, missing[0]))
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        raise ConfigError(exc.reason, key=_join(key, exc.key)) from None
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(str(exc), key=key or "(top level)") from None
+
+
+def _join(prefix: str, name: str) -> str:
+    if not name:
+        return prefix
+    if name.startswith("["):
+        return f"{prefix}{name}"
+    return f"{prefix}.{name}" if prefix else name
+
+
+def load_yaml_file(path: str | Path) -> Any:
+    """Read a YAML file; I/O and syntax errors become :class:`ConfigError` naming the file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read file: {exc.strerror or exc}", source=str(p)) from None
+    except UnicodeDecodeError:
+        raise ConfigError("file is not UTF-8 text", source=str(p)) from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"invalid YAML: {where}{problem}", source=str(p)) from None
+
+
+def load_config(path: str | Path | None = None) -> CompanionConfig:
+    """Load the companion configuration from ``path`` (None: all defaults)."""
+    if path is None:
+        return CompanionConfig()
+    data = load_yaml_file(path)
+    try:
+        return build_dataclass(CompanionConfig, data)
+    except ConfigError as exc:
+        raise ConfigError(exc.reason, source=str(path), key=exc.key) from None
+
+
+def config_from_dict(data: dict[str, Any], source: str = "<dict>") -> CompanionConfig:
+    try:
+        return build_dataclass(CompanionConfig, data)
+    except ConfigError as exc:
+        raise ConfigError(exc.reason, source=source, key=exc.key) from None
+
+
+def config_to_dict(cfg: Any) -> dict[str, Any]:
+    """The dataclass tree as plain YAML-able values (tuples become lists)."""
+
+    def conv(v: Any) -> Any:
+        if dataclasses.is_dataclass(v):
+            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, tuple):
+            return [conv(x) for x in v]
+        return v
+
+    return conv(cfg)
+
+
+__all__ = [
+    "CompanionConfig",
+    "ConfigError",
+    "LoggingConfig",
+    "MavlinkConfig",
+    "MissionConfig",
+    "PlannerConfig",
+    "SafetyConfig",
+    "TrackingConfig",
+    "VehicleConfig",
+    "build_dataclass",
+    "config_from_dict",
+    "config_to_dict",
+    "load_config",
+    "load_yaml_file",
+]

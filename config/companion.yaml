@@ -1,0 +1,66 @@
+# Companion configuration: every key is optional; the values below are the defaults.
+# Unknown keys, wrong types and out-of-range values are errors naming the key.
+# Units are in the key names (_m metres, _s seconds, _mps metres/second, _deg degrees).
+
+mavlink:
+  connect: "udpout:127.0.0.1:14555"   # udpin:HOST:PORT | udpout:HOST:PORT | tcp:HOST:PORT | /dev/ttyX[,BAUD]
+  system_id: 1                # our system id (a companion shares the vehicle's)
+  component_id: 196           # MAV_COMP_ID_OBSTACLE_AVOIDANCE
+  target_system: 0            # vehicle system id; 0 = the first autopilot heartbeat seen
+  target_component: 1         # the autopilot component
+  heartbeat_timeout_s: 5.0    # no vehicle heartbeat for this long = link lost (no uploads while blind)
+  signing_key_file: null      # MAVLink 2 signing key file (32 raw bytes or 64 hex characters)
+  tlog_file: null             # record every MAVLink message in and out to this .tlog
+  trusted_traffic_sources: [] # extra system ids allowed to report traffic; [] = the vehicle only
+
+safety:
+  radius_m: 150.0             # RS, radius of the safety sphere (cylinder: horizontal radius)
+  volume: sphere              # sphere | cylinder
+  height_m: 50.0              # cylinder half-height (extends this far above and below)
+  lookahead_s: 60.0           # how far ahead conflicts are predicted
+  horizontal_margin_m: 0.0    # sensor-error gap added horizontally
+  vertical_margin_m: 0.0      # altimetry-error gap added vertically
+  advisory_s: 60.0            # time to entry of the volume at or below which: advisory
+  corrective_s: 35.0          #   ... corrective
+  warning_s: 20.0             #   ... warning
+  hysteresis_s: 3.0           # a level drops only when time to entry exceeds its threshold by this
+
+vehicle:
+  type: fixed_wing            # fixed_wing | multirotor
+  cruise_speed_mps: 20.0
+  min_speed_mps: 14.0
+  max_speed_mps: 30.0
+  max_bank_deg: 35.0          # must be below 90
+  max_climb_mps: 5.0
+  max_descent_mps: 4.0
+  min_alt_m: 30.0             # floor for avoidance waypoints, relative to home
+  max_alt_m: 400.0            # ceiling for avoidance waypoints, relative to home
+  acceptance_radius_m: 30.0   # the autopilot's waypoint acceptance radius
+
+planner:
+  strategy: optimal           # optimal (multi-threat) | seed (the paper, single threat) | none
+  cycle_hz: 2.0               # decision cycle rate
+  lateral_offsets_m: [1.0, 1.5, 2.0, 3.0, 4.5]  # candidate side offsets, multiples of RS
+  altitude_offsets_m: [1.0, 1.5, 2.5]           # candidate altitude offsets, multiples of the vertical extent
+  speed_factors: [0.75, 1.3]  # candidate speed changes, fractions of cruise (clamped to limits)
+  side_change_penalty: 0.3    # extra cost for reversing the side already committed to
+  clear_margin_s: 5.0         # threats must be behind and diverging this long before restoring
+
+tracking:
+  stale_after_s: 3.0          # no report for this long: coast (dead-reckon)
+  drop_after_s: 10.0          # no report for this long: drop the track
+  max_speed_mps: 350.0        # plausibility ceiling on traffic speed
+  max_tracks: 20000           # memory bound; the oldest tracks are evicted beyond it
+  own_icao: null              # our own ADS-B ICAO address (ignored as traffic)
+  position_sigma_m: 10.0      # report position uncertainty, 1-sigma
+  coast_sigma_growth_mps: 5.0 # uncertainty growth while coasting
+
+mission:
+  state_file: companion-state.json  # operator mission + avoidance state (atomic write + rename)
+  step_timeout_s: 1.5         # mission protocol: wait per step
+  max_retries: 5              # mission protocol: resends before a transfer fails
+  verify_uploads: true        # download back after each upload and compare
+
+logging:
+  level: INFO                 # DEBUG | INFO | WARNING | ERROR
+  events_file: null           # JSON lines of decisions (same as --events)
