@@ -130,9 +130,17 @@ class PlannerConfig:
     speed_factors: tuple[float, ...] = (0.75, 1.3)  # of cruise speed, clamped to the limits
     side_change_penalty: float = 0.3  # cost (in fractions of the nominal leg) of reversing sides
     clear_margin_s: float = 5.0  # threats must be diverging for this long before restoring
+    margin_m: float = 30.0  # path-following allowance added to RS in planned clearances (and the seed's offset)
+    sigma_factor: float = 2.0  # the volume is inflated by this many track 1-sigma uncertainties
 
     def __post_init__(self) -> None:
         _check(0 < self.cycle_hz <= 50, "cycle_hz", f"must be in (0, 50], got {self.cycle_hz}")
+        _check(self.margin_m >= 0 and math.isfinite(self.margin_m), "margin_m", f"must be a finite number >= 0, got {self.margin_m}")
+        _check(
+            self.sigma_factor >= 0 and math.isfinite(self.sigma_factor),
+            "sigma_factor",
+            f"must be a finite number >= 0, got {self.sigma_factor}",
+        )
         for name in ("lateral_offsets_m", "altitude_offsets_m", "speed_factors"):
             vals = getattr(self, name)
             _check(all(v > 0 and math.isfinite(v) for v in vals), name, f"entries must be finite and > 0, got {list(vals)}")
@@ -149,8 +157,23 @@ class TrackingConfig:
     own_icao: int | None = None  # our own ADS-B address, ignored as traffic
     position_sigma_m: float = 10.0  # assumed report position uncertainty (1-sigma)
     coast_sigma_growth_mps: float = 5.0  # uncertainty growth while coasting
+    max_range_m: float = 1.0e6  # plausibility: reports farther than this from home are rejected
+    max_abs_alt_m: float = 1.0e5  # plausibility: |altitude| beyond this is rejected
+    jump_gate_m: float = 100.0  # base gate on the innovation vs the dead-reckoned position
+    max_accel_mps2: float = 15.0  # traffic manoeuvre allowance in the jump gate (0.5 a dt^2)
+    radar_alpha: float = 0.5  # alpha-beta filter gain for velocity estimated from positions
+    stationary_speed_mps: float = 0.5  # below this (after 3 updates) a track is observed static
+    own_echo_distance_m: float = 50.0  # an ADS-B track this close to us ...
+    own_echo_speed_mps: float = 5.0  # ... and moving with us within this is our own echo
 
     def __post_init__(self) -> None:
+        for name in ("max_range_m", "max_abs_alt_m", "jump_gate_m"):
+            v = getattr(self, name)
+            _check(v > 0 and math.isfinite(v), name, f"must be a finite number > 0, got {v}")
+        for name in ("max_accel_mps2", "stationary_speed_mps", "own_echo_distance_m", "own_echo_speed_mps"):
+            v = getattr(self, name)
+            _check(v >= 0 and math.isfinite(v), name, f"must be a finite number >= 0, got {v}")
+        _check(0 < self.radar_alpha <= 1, "radar_alpha", f"must be in (0, 1], got {self.radar_alpha}")
         _check(self.stale_after_s > 0, "stale_after_s", f"must be > 0, got {self.stale_after_s}")
         _check(
             self.drop_after_s >= self.stale_after_s,
@@ -251,7 +274,10 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"must be a number, got {value!r}", key=key)
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:
+            raise ConfigError(f"must be a finite number, got {value!r}", key=key) from None
         if not math.isfinite(v):
             raise ConfigError(f"must be a finite number, got {value!r}", key=key)
         return v

@@ -45,6 +45,8 @@ planner:
   speed_factors: [0.75, 1.3]  # candidate speed changes, fractions of cruise (clamped to limits)
   side_change_penalty: 0.3    # extra cost for reversing the side already committed to
   clear_margin_s: 5.0         # threats must be behind and diverging this long before restoring
+  margin_m: 30.0              # path-following allowance added to RS in planned clearances (and the seed's offset)
+  sigma_factor: 2.0           # the safety volume is inflated by this many track 1-sigma uncertainties
 
 tracking:
   stale_after_s: 3.0          # no report for this long: coast (dead-reckon)
@@ -54,6 +56,14 @@ tracking:
   own_icao: null              # our own ADS-B ICAO address (ignored as traffic)
   position_sigma_m: 10.0      # report position uncertainty, 1-sigma
   coast_sigma_growth_mps: 5.0 # uncertainty growth while coasting
+  max_range_m: 1000000.0      # plausibility: reports farther than this from home are rejected
+  max_abs_alt_m: 100000.0     # plausibility: |altitude| beyond this is rejected
+  jump_gate_m: 100.0          # base gate on a report's distance from the dead-reckoned track
+  max_accel_mps2: 15.0        # manoeuvre allowance added to the jump gate (0.5 a dt^2)
+  radar_alpha: 0.5            # alpha-beta gain when velocity is estimated from positions
+  stationary_speed_mps: 0.5   # slower than this (after 3 updates): observed static obstacle
+  own_echo_distance_m: 50.0   # an ADS-B track this close to us...
+  own_echo_speed_mps: 5.0     # ...and moving with us within this is our own echo
 
 mission:
   state_file: companion-state.json  # operator mission + avoidance state (atomic write + rename)

@@ -1,0 +1,979 @@
+"""Client side of the MAVLink mission protocol, sans-I/O.
+
+Each operation is one *transfer* object driven by three calls that take the current time ``now``
+(seconds, any monotonic origin) and return the messages to send, in order:
+
+* ``start(now)``: validate and begin,
+* ``receive(msg, now)``: feed every decoded message from the link (irrelevant ones are ignored:
+  other systems, other components, other mission types, other states),
+* ``poll(now)``: call when ``now >= deadline`` for timeouts and resends.
+
+``done`` says the transfer is over; ``result`` is its value or raises the typed
+:class:`MissionError`; ``error`` is that error (or None). No sockets, no clocks, no sleeps: tests
+drive the objects with scripted messages and times.
+
+Each class declares its behaviour as an explicit transition table ``TRANSITIONS`` mapping
+``(state, message type)`` to a handler; anything not in the table is ignored. Timeouts are the
+``(state, TIMEOUT)`` entries.
+
+Retry rules (``step_timeout_s`` and ``max_retries`` from ``mission.*`` config; defaults 1.5 s and
+5 per the MAVLink guide): a step unanswered for ``step_timeout_s`` is re-sent, at most
+``max_retries`` times; the next timeout fails the transfer with ``TIMEOUT``. So a silent vehicle
+sees exactly ``1 + max_retries`` copies. During an upload a vehicle that keeps re-requesting the
+same item without progress is bounded too: no *new* item requested for
+``(1 + max_retries) * step_timeout_s`` fails the transfer.
+
+Flavours (see REFERENCE.md): ArduPilot keeps home at seq 0 (uploaded as given, never checked or
+"moved" by us, excluded from verification because the vehicle reports its live home there);
+PX4 has no home item and takes the item flagged ``current=1`` as the active one.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from typing import Any, ClassVar
+
+from companion import codec
+from companion.codec import (
+    CommandAck,
+    CommandLong,
+    Message,
+    MissionAck,
+    MissionClearAll,
+    MissionCount,
+    MissionCurrent,
+    MissionItemInt,
+    MissionItemLegacy,
+    MissionRequestInt,
+    MissionRequestLegacy,
+    MissionRequestList,
+    MissionSetCurrent,
+)
+from companion.model import MissionItem
+
+# --------------------------------------------------------------------------------------------
+# Errors
+
+
+class MissionErrorReason(enum.Enum):
+    TIMEOUT = "timeout"  # the vehicle stopped answering
+    DENIED = "denied"  # MAV_MISSION_DENIED / command denied (e.g. another peer is uploading)
+    INVALID_SEQUENCE = "invalid sequence"  # out-of-range or skipped sequence number
+    UNSUPPORTED_FRAME = "unsupported frame"
+    UNSUPPORTED = "unsupported"  # command or mission type not supported by the vehicle
+    NO_SPACE = "no space"
+    INVALID = "invalid"  # vehicle: MAV_MISSION_INVALID or MAV_MISSION_INVALID_PARAMn
+    CANCELLED = "cancelled"  # the vehicle (or we) cancelled the operation
+    VEHICLE_ERROR = "vehicle error"  # MAV_MISSION_ERROR or an unknown result code
+    PROTOCOL_ERROR = "protocol error"  # the peer broke the protocol (early accept, count change)
+    INVALID_MISSION = "invalid mission"  # our own validation, before the first byte
+    VERIFY_MISMATCH = "verify mismatch"  # downloaded mission differs from what was uploaded
+    NOT_CONFIRMED = "not confirmed"  # set-current accepted but MISSION_CURRENT never showed it
+
+
+_ACK_REASONS: dict[int, MissionErrorReason] = {
+    codec.MAV_MISSION_ERROR: MissionErrorReason.VEHICLE_ERROR,
+    codec.MAV_MISSION_UNSUPPORTED_FRAME: MissionErrorReason.UNSUPPORTED_FRAME,
+    codec.MAV_MISSION_UNSUPPORTED: MissionErrorReason.UNSUPPORTED,
+    codec.MAV_MISSION_NO_SPACE: MissionErrorReason.NO_SPACE,
+    codec.MAV_MISSION_INVALID: MissionErrorReason.INVALID,
+    codec.MAV_MISSION_INVALID_SEQUENCE: MissionErrorReason.INVALID_SEQUENCE,
+    codec.MAV_MISSION_DENIED: MissionErrorReason.DENIED,
+    codec.MAV_MISSION_OPERATION_CANCELLED: MissionErrorReason.CANCELLED,
+}
+
+
+def reason_for_ack(code: int) -> MissionErrorReason:
+    if codec.MAV_MISSION_INVALID_PARAM1 <= code <= codec.MAV_MISSION_INVALID_PARAM7:
+        return MissionErrorReason.INVALID
+    return _ACK_REASONS.get(code, MissionErrorReason.VEHICLE_ERROR)
+
+
+class MissionError(Exception):
+    """The one failure type of every transfer.
+
+    ``reason``: what went wrong; ``ack_code``: the vehicle's MAV_MISSION_RESULT (or MAV_RESULT
+    for set-current commands) when it sent one; ``detail``: one human line; ``restored``: for
+    upload-and-verify, whether the last known-good mission was put back (None: not attempted)."""
+
+    def __init__(
+        self,
+        reason: MissionErrorReason,
+        *,
+        ack_code: int | None = None,
+        detail: str = "",
+        restored: bool | None = None,
+    ) -> None:
+        self.reason = reason
+        self.ack_code = ack_code
+        self.detail = detail
+        self.restored = restored
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        parts = [self.reason.value]
+        if self.detail:
+            parts.append(self.detail)
+        if self.ack_code is not None:
+            parts.append(f"vehicle code {self.ack_code}")
+        if self.restored is True:
+            parts.append("previous mission restored")
+        elif self.restored is False:
+            parts.append("RESTORING THE PREVIOUS MISSION FAILED")
+        return ": ".join(parts[:2]) + "".join(f" ({p})" for p in parts[2:])
+
+    def with_restored(self, restored: bool | None, extra: str = "") -> "MissionError":
+        detail = f"{self.detail}; {extra}" if extra else self.detail
+        return MissionError(self.reason, ack_code=self.ack_code, detail=detail, restored=restored)
+
+
+# --------------------------------------------------------------------------------------------
+# Parameters shared by all transfers
+
+
+class Flavour(enum.Enum):
+    ARDUPILOT = "ardupilot"
+    PX4 = "px4"
+    OTHER = "other"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Peer:
+    """Who talks to whom. ``own_*`` are our ids (messages addressed elsewhere are ignored);
+    ``target_*`` the vehicle's autopilot."""
+
+    own_system: int
+    own_component: int
+    target_system: int
+    target_component: int = 1
+    flavour: Flavour = Flavour.OTHER
+
+
+@dataclass(frozen=True, kw_only=True)
+class Timing:
+    step_timeout_s: float = 1.5
+    max_retries: int = 5
+
+    def __post_init__(self) -> None:
+        if not (self.step_timeout_s > 0 and math.isfinite(self.step_timeout_s)):
+            raise ValueError(f"step_timeout_s must be > 0, got {self.step_timeout_s}")
+        if self.max_retries < 0:
+            raise ValueError(f"max_retries must be >= 0, got {self.max_retries}")
+
+
+class _Timeout:
+    """Marker event for the transition tables."""
+
+
+TIMEOUT = _Timeout
+
+
+# --------------------------------------------------------------------------------------------
+# Validation
+
+#: Frames we upload: the global ones (with and without relative / terrain altitude, float and
+#: int variants) and MAV_FRAME_MISSION for non-positional commands.
+SUPPORTED_FRAMES: frozenset[int] = frozenset({0, 2, 3, 5, 6, 10, 11})
+GLOBAL_FRAMES: frozenset[int] = frozenset({0, 3, 5, 6, 10, 11})
+#: NAV commands whose x/y/z are a position we can sanity-check.
+POSITIONAL_COMMANDS: frozenset[int] = frozenset({16, 17, 18, 19, 21, 22, 30, 31, 82, 84, 85})
+#: Commands for which lat = lon = 0 means "Null Island", i.e. a bug, on every autopilot.
+_NO_NULL_ISLAND: frozenset[int] = frozenset({16, 82})
+ALT_RANGE_M = (-1000.0, 20000.0)
+
+
+def validate_mission(
+    items: Sequence[MissionItem], *, flavour: Flavour, mission_type: int = 0
+) -> None:
+    """Raise ``MissionError(INVALID_MISSION)`` naming the first bad item, else return."""
+
+    def bad(item: MissionItem | None, why: str) -> MissionError:
+        where = f"item {item.seq}: " if item is not None else ""
+        return MissionError(MissionErrorReason.INVALID_MISSION, detail=f"{where}{why}")
+
+    if len(items) > 65535:
+        raise bad(None, f"{len(items)} items, at most 65535 fit in MISSION_COUNT")
+    if flavour is Flavour.ARDUPILOT and mission_type == 0 and not items:
+        raise bad(None, "an ArduPilot mission needs home at seq 0")
+    for i, it in enumerate(items):
+        if it.seq != i:
+            raise bad(it, f"sequence numbers must be contiguous from 0; position {i} has seq {it.seq}")
+        if it.mission_type != mission_type:
+            raise bad(it, f"mission_type {it.mission_type}, the transfer is for type {mission_type}")
+        if it.frame not in SUPPORTED_FRAMES:
+            raise bad(it, f"unsupported frame {it.frame} (supported: {sorted(SUPPORTED_FRAMES)})")
+        if not codec.is_known_command(it.command):
+            raise bad(it, f"unknown command {it.command}")
+        if it.current not in (0, 1) or it.autocontinue not in (0, 1):
+            raise bad(it, f"current/autocontinue must be 0 or 1, got {it.current}/{it.autocontinue}")
+        for name in ("param1", "param2", "param3", "param4"):
+            v = getattr(it, name)
+            if math.isinf(v):
+                raise bad(it, f"{name} is infinite")
+        for name in ("lat_deg", "lon_deg", "alt_m"):
+            if not math.isfinite(getattr(it, name)):
+                raise bad(it, f"{name} must be finite, got {getattr(it, name)}")
+        if flavour is Flavour.ARDUPILOT and i == 0:
+            continue  # home belongs to the vehicle
+        if it.command in POSITIONAL_COMMANDS and it.frame in GLOBAL_FRAMES:
+            if not (-90.0 <= it.lat_deg <= 90.0 and -180.0 <= it.lon_deg <= 180.0):
+                raise bad(it, f"coordinates out of range: lat {it.lat_deg}, lon {it.lon_deg}")
+            if it.command in _NO_NULL_ISLAND and it.lat_deg == 0.0 and it.lon_deg == 0.0:
+                raise bad(it, "waypoint at lat 0, lon 0")
+            if not ALT_RANGE_M[0] <= it.alt_m <= ALT_RANGE_M[1]:
+                raise bad(it, f"altitude {it.alt_m} m outside {ALT_RANGE_M}")
+
+
+def prepare_for_upload(
+    items: Sequence[MissionItem], *, flavour: Flavour, current_seq: int | None
+) -> tuple[MissionItem, ...]:
+    """Flavour rules applied to a mission about to be uploaded: on PX4 exactly the item
+    ``current_seq`` carries ``current=1`` (the vehicle makes it active); elsewhere items are
+    sent as given (ArduPilot ignores the flag; the active item is set afterwards)."""
+    if flavour is Flavour.PX4 and current_seq is not None:
+        return tuple(replace(it, current=1 if it.seq == current_seq else 0) for it in items)
+    return tuple(items)
+
+
+FLOAT32_TOL_DEG = 1e-5  # > half a float32 ulp of any longitude (7.6e-6 deg): legacy MISSION_ITEM
+
+
+def compare_missions(
+    sent: Sequence[MissionItem],
+    got: Sequence[MissionItem],
+    *,
+    flavour: Flavour,
+    loose_seqs: frozenset[int] = frozenset(),
+) -> str | None:
+    """None if ``got`` (downloaded) is the mission ``sent``, else a one-line description of the
+    first difference. ArduPilot's seq 0 is its live home and is not compared. Items in
+    ``loose_seqs`` went over legacy float32 messages and are compared to 1e-5 deg."""
+    if len(sent) != len(got):
+        return f"vehicle holds {len(got)} items, {len(sent)} were sent"
+    for a, b in zip(sent, got):
+        if flavour is Flavour.ARDUPILOT and a.seq == 0:
+            continue
+        tol = FLOAT32_TOL_DEG if a.seq in loose_seqs else 2e-7
+        if not a.same_content(b, tol_deg=tol, tol_m=0.01 if a.seq not in loose_seqs else 0.05):
+            return f"item {a.seq} differs: sent {_brief(a)}, vehicle has {_brief(b)}"
+    return None
+
+
+def _brief(it: MissionItem) -> str:
+    return f"cmd {it.command} frame {it.frame} ({it.lat_deg:.7f}, {it.lon_deg:.7f}, {it.alt_m:.2f} m)"
+
+
+# --------------------------------------------------------------------------------------------
+# Base
+
+
+class State(enum.Enum):
+    IDLE = "idle"
+    COUNT_SENT = "count sent"  # upload: waiting for the first request
+    SENDING_ITEMS = "sending items"  # upload: answering requests, waiting for the final ack
+    LIST_REQUESTED = "list requested"  # download: waiting for MISSION_COUNT
+    RECEIVING_ITEMS = "receiving items"  # download
+    CLEAR_SENT = "clear sent"
+    COMMAND_SENT = "command sent"  # set-current via DO_SET_MISSION_CURRENT
+    COMMAND_ACCEPTED = "command accepted"  # ... accepted, waiting for MISSION_CURRENT
+    LEGACY_SENT = "legacy set-current sent"  # MISSION_SET_CURRENT, waiting for MISSION_CURRENT
+    RUNNING = "running"  # composite transfers
+    DONE = "done"
+    FAILED = "failed"
+
+
+Handler = Callable[[Any, Any, float], list[Message]]
+
+
+class Transfer:
+    """Common machinery: addressing filter, deadline, retries, outcome."""
+
+    TRANSITIONS: ClassVar[dict[tuple[State, type], Handler]] = {}
+
+    def __init__(self, peer: Peer, timing: Timing = Timing(), mission_type: int = 0) -> None:
+        self.peer = peer
+        self.timing = timing
+        self.mission_type = mission_type
+        self.state = State.IDLE
+        self.deadline: float | None = None
+        self.retries = 0  # resends of the current step
+        self.sent_count = 0  # messages emitted, for reports
+        self.error: MissionError | None = None
+        self._result: Any = None
+        self.log: list[str] = []  # notable events (duplicates, stale acks), for diagnostics
+
+    # -- public API
+
+    @property
+    def done(self) -> bool:
+        return self.state in (State.DONE, State.FAILED)
+
+    @property
+    def result(self) -> Any:
+        if self.state is State.FAILED:
+            assert self.error is not None
+            raise self.error
+        if self.state is not State.DONE:
+            raise RuntimeError(f"{type(self).__name__} not finished (state {self.state.value})")
+        return self._result
+
+    def start(self, now: float) -> list[Message]:
+        if self.state is not State.IDLE:
+            raise RuntimeError(f"{type(self).__name__} already started")
+        try:
+            return self._count(self._start(now))
+        except MissionError as exc:
+            self._fail(exc)
+            return []
+
+    def receive(self, msg: Message, now: float) -> list[Message]:
+        if self.done or not self._addressed_to_us(msg):
+            return []
+        handler = self.TRANSITIONS.get((self.state, type(msg)))
+        if handler is None:
+            return []
+        return self._count(handler(self, msg, now))
+
+    def poll(self, now: float) -> list[Message]:
+        if self.done or self.deadline is None or now < self.deadline:
+            return []
+        handler = self.TRANSITIONS.get((self.state, TIMEOUT))
+        if handler is None:  # pragma: no cover - every waiting state has a timeout entry
+            raise RuntimeError(f"no timeout transition from {self.state}")
+        return self._count(handler(self, None, now))
+
+    def cancel(self, now: float, detail: str = "cancelled by us") -> list[Message]:
+        """Abandon the transfer; tells the vehicle (MISSION_ACK cancelled) if one is running."""
+        if self.done:
+            return []
+        running = self.state is not State.IDLE
+        self._fail(MissionError(MissionErrorReason.CANCELLED, detail=detail))
+        return self._count([self._ack(codec.MAV_MISSION_OPERATION_CANCELLED)] if running else [])
+
+    # -- helpers for subclasses
+
+    def _start(self, now: float) -> list[Message]:
+        raise NotImplementedError
+
+    def _count(self, out: list[Message]) -> list[Message]:
+        self.sent_count += len(out)
+        return out
+
+    def _addressed_to_us(self, msg: Message) -> bool:
+        p = self.peer
+        if msg.src_system != p.target_system or msg.src_component != p.target_component:
+            return False
+        ts = getattr(msg, "target_system", None)
+        if ts is not None and ts not in (0, p.own_system):
+            return False
+        tc = getattr(msg, "target_component", None)
+        if tc is not None and tc not in (0, p.own_component):
+            return False
+        mt = getattr(msg, "mission_type", None)
+        if mt is not None and mt != self.mission_type:
+            return False
+        return True
+
+    def _arm(self, now: float, *, reset_retries: bool) -> None:
+        if reset_retries:
+            self.retries = 0
+        self.deadline = now + self.timing.step_timeout_s
+
+    def _fail(self, error: MissionError) -> None:
+        self.state = State.FAILED
+        self.error = error
+        self.deadline = None
+
+    def _succeed(self, result: Any) -> None:
+        self.state = State.DONE
+        self._result = result
+        self.deadline = None
+
+    def _retry_or_fail(self, now: float, resend: Callable[[], list[Message]], what: str,
+                       reason: MissionErrorReason = MissionErrorReason.TIMEOUT,
+                       ack_code: int | None = None) -> list[Message]:
+        if self.retries >= self.timing.max_retries:
+            self._fail(MissionError(reason, ack_code=ack_code,
+                                    detail=f"no answer to {what} after {1 + self.timing.max_retries} attempts "
+                                    f"({self.timing.step_timeout_s:g} s each)"))
+            return []
+        self.retries += 1
+        self._arm(now, reset_retries=False)
+        return resend()
+
+    def _ack(self, code: int) -> MissionAck:
+        return MissionAck(target_system=self.peer.target_system, target_component=self.peer.target_component,
+                          type=code, mission_type=self.mission_type)
+
+
+# --------------------------------------------------------------------------------------------
+# Upload
+
+
+@dataclass(frozen=True, kw_only=True)
+class UploadResult:
+    count: int
+    legacy_seqs: frozenset[int]  # items sent as float MISSION_ITEM (vehicle asked with MISSION_REQUEST)
+    duplicates: int  # re-requests answered
+
+
+class UploadTransfer(Transfer):
+    """MISSION_COUNT -> (MISSION_REQUEST[_INT] n -> MISSION_ITEM[_INT] n)* -> MISSION_ACK.
+
+    Requests are answered in kind (legacy MISSION_REQUEST gets a float MISSION_ITEM, as the
+    spec says). A re-request of an item already sent is answered again; a request that skips
+    ahead or is out of range fails with INVALID_SEQUENCE (and cancels on the vehicle). An
+    ACK ``MAV_MISSION_INVALID_SEQUENCE`` is *not* final: ArduPilot sends it for a duplicate item
+    and keeps the transfer open. ACK accepted before every item was requested is a protocol
+    error. ``all_items_sent`` tells a caller that a failure happened only at the final ack."""
+
+    def __init__(self, items: Sequence[MissionItem], peer: Peer, timing: Timing = Timing(),
+                 mission_type: int = 0) -> None:
+        super().__init__(peer, timing, mission_type)
+        self.items = tuple(items)
+        self._next = 0  # next seq we expect to be asked for
+        self._last_sent: Message | None = None
+        self._legacy: set[int] = set()
+        self._duplicates = 0
+        self._progress_deadline = 0.0
+        self._soft_ack: int | None = None  # last non-final error ack (INVALID_SEQUENCE)
+
+    @property
+    def all_items_sent(self) -> bool:
+        return self._next >= len(self.items)
+
+    def _start(self, now: float) -> list[Message]:
+        validate_mission(self.items, flavour=self.peer.flavour, mission_type=self.mission_type)
+        self.state = State.COUNT_SENT
+        self._arm(now, reset_retries=True)
+        self._progress_deadline = now + (1 + self.timing.max_retries) * self.timing.step_timeout_s
+        return [self._count_msg()]
+
+    def _count_msg(self) -> MissionCount:
+        return MissionCount(target_system=self.peer.target_system, target_component=self.peer.target_component,
+                            count=len(self.items), mission_type=self.mission_type)
+
+    def _item_msg(self, seq: int, legacy: bool) -> Message:
+        item = self.items[seq]
+        p = self.peer
+        if legacy:
+            self._legacy.add(seq)
+            return MissionItemLegacy(target_system=p.target_system, target_component=p.target_component, item=item)
+        self._legacy.discard(seq)
+        return MissionItemInt(target_system=p.target_system, target_component=p.target_component, item=item)
+
+    def _on_request(self, msg: MissionRequestInt | MissionRequestLegacy, now: float) -> list[Message]:
+        seq = msg.seq
+        legacy = isinstance(msg, MissionRequestLegacy)
+        n = len(self.items)
+        if seq >= n or seq > self._next:
+            what = "out of range" if seq >= n else f"skips ahead (expected {self._next})"
+            self._fail(MissionError(MissionErrorReason.INVALID_SEQUENCE,
+                                    detail=f"vehicle requested item {seq} of {n}: {what}"))
+            return [self._ack(codec.MAV_MISSION_OPERATION_CANCELLED)]
+        if seq == self._next:
+            self._next += 1
+            self._progress_deadline = now + (1 + self.timing.max_retries) * self.timing.step_timeout_s
+        else:
+            self._duplicates += 1
+            self.log.append(f"re-request of item {seq}")
+            if now >= self._progress_deadline:
+                self._fail(MissionError(MissionErrorReason.TIMEOUT,
+                                        detail=f"no progress past item {self._next - 1}: vehicle keeps re-requesting"))
+                return [self._ack(codec.MAV_MISSION_OPERATION_CANCELLED)]
+        self.state = State.SENDING_ITEMS
+        self._arm(now, reset_retries=True)
+        out = self._item_msg(seq, legacy)
+        self._last_sent = out
+        return [out]
+
+    def _on_ack(self, msg: MissionAck, now: float) -> list[Message]:
+        code = msg.type
+        if code == codec.MAV_MISSION_ACCEPTED:
+            if self.all_items_sent:
+                self._succeed(UploadResult(count=len(self.items), legacy_seqs=frozenset(self._legacy),
+                                           duplicates=self._duplicates))
+            else:
+                self._fail(MissionError(MissionErrorReason.PROTOCOL_ERROR, ack_code=code,
+                                        detail=f"vehicle accepted after only {self._next} of {len(self.items)} items"))
+            return []
+        if code == codec.MAV_MISSION_INVALID_SEQUENCE:
+            # ArduPilot's answer to a duplicate item; its transfer is still running.
+            self._soft_ack = code
+            self.log.append("ack INVALID_SEQUENCE (duplicate item), continuing")
+            return []
+        self._fail(MissionError(reason_for_ack(code), ack_code=code,
+                                detail=f"vehicle rejected the upload after {self._next} of {len(self.items)} "
+                                f"items: {codec.mission_result_name(code)}"))
+        return []
+
+    def _on_timeout(self, _msg: None, now: float) -> list[Message]:
+        if now >= self._progress_deadline:
+            self.retries = self.timing.max_retries  # no progress for the whole budget: give up now
+        what = "MISSION_COUNT" if self.state is State.COUNT_SENT else (
+            "the last item (waiting for the final MISSION_ACK)" if self.all_items_sent
+            else f"item {self._next - 1} (waiting for request {self._next})")
+        reason = MissionErrorReason.TIMEOUT
+        code = None
+        if self._soft_ack is not None and not self.all_items_sent:
+            reason, code = MissionErrorReason.INVALID_SEQUENCE, self._soft_ack
+        if self.state is State.COUNT_SENT:
+            return self._retry_or_fail(now, lambda: [self._count_msg()], what, reason, code)
+        assert self._last_sent is not None
+        last = self._last_sent
+        return self._retry_or_fail(now, lambda: [last], what, reason, code)
+
+    TRANSITIONS = {
+        (State.COUNT_SENT, MissionRequestInt): _on_request,
+        (State.COUNT_SENT, MissionRequestLegacy): _on_request,
+        (State.COUNT_SENT, MissionAck): _on_ack,
+        (State.COUNT_SENT, TIMEOUT): _on_timeout,
+        (State.SENDING_ITEMS, MissionRequestInt): _on_request,
+        (State.SENDING_ITEMS, MissionRequestLegacy): _on_request,
+        (State.SENDING_ITEMS, MissionAck): _on_ack,
+        (State.SENDING_ITEMS, TIMEOUT): _on_timeout,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Download
+
+
+@dataclass(frozen=True, kw_only=True)
+class DownloadResult:
+    items: tuple[MissionItem, ...]
+    legacy_seqs: frozenset[int]  # items that arrived as float MISSION_ITEM
+
+
+class DownloadTransfer(Transfer):
+    """MISSION_REQUEST_LIST -> MISSION_COUNT -> (MISSION_REQUEST_INT n -> MISSION_ITEM_INT n)*
+    -> MISSION_ACK(accepted). Legacy MISSION_ITEM answers are accepted. Duplicates and items
+    other than the one requested are ignored (the request is repeated on timeout)."""
+
+    def __init__(self, peer: Peer, timing: Timing = Timing(), mission_type: int = 0,
+                 *, legacy_requests: bool = False) -> None:
+        super().__init__(peer, timing, mission_type)
+        self.legacy_requests = legacy_requests
+        self._items: list[MissionItem] = []
+        self._count_n = -1
+        self._legacy: set[int] = set()
+
+    def _start(self, now: float) -> list[Message]:
+        self.state = State.LIST_REQUESTED
+        self._arm(now, reset_retries=True)
+        return [self._list_msg()]
+
+    def _list_msg(self) -> MissionRequestList:
+        return MissionRequestList(target_system=self.peer.target_system, target_component=self.peer.target_component,
+                                  mission_type=self.mission_type)
+
+    def _request(self, seq: int) -> Message:
+        cls = MissionRequestLegacy if self.legacy_requests else MissionRequestInt
+        return cls(target_system=self.peer.target_system, target_component=self.peer.target_component, seq=seq,
+                   mission_type=self.mission_type)
+
+    def _finish(self) -> list[Message]:
+        self._succeed(DownloadResult(items=tuple(self._items), legacy_seqs=frozenset(self._legacy)))
+        return [self._ack(codec.MAV_MISSION_ACCEPTED)]
+
+    def _on_count(self, msg: MissionCount, now: float) -> list[Message]:
+        if self.state is State.RECEIVING_ITEMS:
+            if msg.count != self._count_n:
+                self._fail(MissionError(MissionErrorReason.PROTOCOL_ERROR,
+                                        detail=f"vehicle changed the count from {self._count_n} to {msg.count} "
+                                        "during the download"))
+                return [self._ack(codec.MAV_MISSION_OPERATION_CANCELLED)]
+            return []  # answer to a resent REQUEST_LIST
+        self._count_n = msg.count
+        if msg.count == 0:
+            return self._finish()
+        self.state = State.RECEIVING_ITEMS
+        self._arm(now, reset_retries=True)
+        return [self._request(0)]
+
+    def _on_item(self, msg: MissionItemInt | MissionItemLegacy, now: float) -> list[Message]:
+        item = msg.item
+        expected = len(self._items)
+        if item.seq != expected:
+            self.log.append(f"ignored item {item.seq} while expecting {expected}")
+            return []
+        self._items.append(item)
+        if isinstance(msg, MissionItemLegacy):
+            self._legacy.add(item.seq)
+        if len(self._items) == self._count_n:
+            return self._finish()
+        self._arm(now, reset_retries=True)
+        return [self._request(len(self._items))]
+
+    def _on_ack(self, msg: MissionAck, now: float) -> list[Message]:
+        if msg.type == codec.MAV_MISSION_ACCEPTED:
+            return []  # stray accept (e.g. of an earlier upload): not an answer to a download
+        self._fail(MissionError(reason_for_ack(msg.type), ack_code=msg.type,
+                                detail=f"vehicle refused the download: {codec.mission_result_name(msg.type)}"))
+        return []
+
+    def _on_timeout(self, _msg: None, now: float) -> list[Message]:
+        if self.state is State.LIST_REQUESTED:
+            return self._retry_or_fail(now, lambda: [self._list_msg()], "MISSION_REQUEST_LIST")
+        seq = len(self._items)
+        return self._retry_or_fail(now, lambda: [self._request(seq)], f"the request for item {seq}")
+
+    TRANSITIONS = {
+        (State.LIST_REQUESTED, MissionCount): _on_count,
+        (State.LIST_REQUESTED, MissionAck): _on_ack,
+        (State.LIST_REQUESTED, TIMEOUT): _on_timeout,
+        (State.RECEIVING_ITEMS, MissionCount): _on_count,
+        (State.RECEIVING_ITEMS, MissionItemInt): _on_item,
+        (State.RECEIVING_ITEMS, MissionItemLegacy): _on_item,
+        (State.RECEIVING_ITEMS, MissionAck): _on_ack,
+        (State.RECEIVING_ITEMS, TIMEOUT): _on_timeout,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Clear
+
+
+class ClearTransfer(Transfer):
+    """MISSION_CLEAR_ALL -> MISSION_ACK. (MAVLink has no transaction id: a late accept of an
+    earlier operation would be taken as this one's; verify with a download where it matters.)"""
+
+    def _start(self, now: float) -> list[Message]:
+        self.state = State.CLEAR_SENT
+        self._arm(now, reset_retries=True)
+        return [self._clear_msg()]
+
+    def _clear_msg(self) -> MissionClearAll:
+        return MissionClearAll(target_system=self.peer.target_system, target_component=self.peer.target_component,
+                               mission_type=self.mission_type)
+
+    def _on_ack(self, msg: MissionAck, now: float) -> list[Message]:
+        if msg.type == codec.MAV_MISSION_ACCEPTED:
+            self._succeed(None)
+        else:
+            self._fail(MissionError(reason_for_ack(msg.type), ack_code=msg.type,
+                                    detail=f"vehicle refused to clear: {codec.mission_result_name(msg.type)}"))
+        return []
+
+    def _on_timeout(self, _msg: None, now: float) -> list[Message]:
+        return self._retry_or_fail(now, lambda: [self._clear_msg()], "MISSION_CLEAR_ALL")
+
+    TRANSITIONS = {
+        (State.CLEAR_SENT, MissionAck): _on_ack,
+        (State.CLEAR_SENT, TIMEOUT): _on_timeout,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Set current
+
+MAV_CMD_REQUEST_MESSAGE = 512
+COMMAND_ATTEMPTS_BEFORE_FALLBACK = 2  # unanswered DO_SET_MISSION_CURRENT before MISSION_SET_CURRENT
+
+
+class SetCurrentTransfer(Transfer):
+    """Make ``seq`` the active item: COMMAND_LONG(MAV_CMD_DO_SET_MISSION_CURRENT) answered by
+    COMMAND_ACK, confirmed by a MISSION_CURRENT showing ``seq`` (requested with
+    MAV_CMD_REQUEST_MESSAGE if it does not come by itself). Falls back to the older
+    MISSION_SET_CURRENT when the command is UNSUPPORTED or unanswered twice. A MISSION_CURRENT
+    showing ``seq`` confirms in any state (the ack may be lost)."""
+
+    def __init__(self, seq: int, peer: Peer, timing: Timing = Timing()) -> None:
+        super().__init__(peer, timing, 0)
+        if not 0 <= seq <= 65535:
+            raise ValueError(f"seq must be 0..65535, got {seq}")
+        self.seq = seq
+        self._confirmation = 0
+        self._last_current: int | None = None
+        self._accepted = False
+
+    def _start(self, now: float) -> list[Message]:
+        self.state = State.COMMAND_SENT
+        self._arm(now, reset_retries=True)
+        return [self._command()]
+
+    def _command(self) -> CommandLong:
+        msg = CommandLong(target_system=self.peer.target_system, target_component=self.peer.target_component,
+                          command=codec.MAV_CMD_DO_SET_MISSION_CURRENT, confirmation=self._confirmation,
+                          param1=float(self.seq), param2=0.0)
+        self._confirmation = min(255, self._confirmation + 1)
+        return msg
+
+    def _legacy(self) -> MissionSetCurrent:
+        return MissionSetCurrent(target_system=self.peer.target_system, target_component=self.peer.target_component,
+                                 seq=self.seq)
+
+    def _request_current(self) -> CommandLong:
+        return CommandLong(target_system=self.peer.target_system, target_component=self.peer.target_component,
+                           command=MAV_CMD_REQUEST_MESSAGE, param1=float(MissionCurrent.MSG_ID))
+
+    def _on_current(self, msg: MissionCurrent, now: float) -> list[Message]:
+        self._last_current = msg.seq
+        if msg.seq == self.seq:
+            self._succeed(self.seq)
+        return []
+
+    def _on_command_ack(self, msg: CommandAck, now: float) -> list[Message]:
+        if msg.command != codec.MAV_CMD_DO_SET_MISSION_CURRENT:
+            return []
+        r = msg.result
+        if r in (codec.MAV_RESULT_ACCEPTED, codec.MAV_RESULT_IN_PROGRESS):
+            if self.state is State.COMMAND_SENT:
+                self._accepted = True
+                self.state = State.COMMAND_ACCEPTED
+                self._arm(now, reset_retries=True)
+                return [self._request_current()]
+            return []
+        if r == codec.MAV_RESULT_UNSUPPORTED:
+            self.log.append("DO_SET_MISSION_CURRENT unsupported: falling back to MISSION_SET_CURRENT")
+            self.state = State.LEGACY_SENT
+            self._arm(now, reset_retries=True)
+            return [self._legacy()]
+        self._fail(MissionError(MissionErrorReason.DENIED, ack_code=r,
+                                detail=f"vehicle refused to set item {self.seq} current: {codec.command_result_name(r)}"))
+        return []
+
+    def _on_timeout(self, _msg: None, now: float) -> list[Message]:
+        if self.state is State.COMMAND_SENT:
+            if self.retries + 1 >= COMMAND_ATTEMPTS_BEFORE_FALLBACK:
+                def fallback() -> list[Message]:
+                    self.log.append("DO_SET_MISSION_CURRENT unanswered: falling back to MISSION_SET_CURRENT")
+                    self.state = State.LEGACY_SENT
+                    return [self._legacy()]
+
+                return self._retry_or_fail(now, fallback, "DO_SET_MISSION_CURRENT")
+            return self._retry_or_fail(now, lambda: [self._command()], "DO_SET_MISSION_CURRENT")
+        seen = "no MISSION_CURRENT seen" if self._last_current is None else f"vehicle reports item {self._last_current}"
+        if self.state is State.COMMAND_ACCEPTED:
+            return self._retry_or_fail(now, lambda: [self._request_current()],
+                                       f"the request for MISSION_CURRENT showing item {self.seq} ({seen})",
+                                       MissionErrorReason.NOT_CONFIRMED)
+        reason = MissionErrorReason.NOT_CONFIRMED if (self._accepted or self._last_current is not None) \
+            else MissionErrorReason.TIMEOUT
+        return self._retry_or_fail(now, lambda: [self._legacy()],
+                                   f"MISSION_SET_CURRENT to item {self.seq} ({seen})", reason)
+
+    TRANSITIONS = {
+        (State.COMMAND_SENT, MissionCurrent): _on_current,
+        (State.COMMAND_SENT, CommandAck): _on_command_ack,
+        (State.COMMAND_SENT, TIMEOUT): _on_timeout,
+        (State.COMMAND_ACCEPTED, MissionCurrent): _on_current,
+        (State.COMMAND_ACCEPTED, CommandAck): _on_command_ack,
+        (State.COMMAND_ACCEPTED, TIMEOUT): _on_timeout,
+        (State.LEGACY_SENT, MissionCurrent): _on_current,
+        (State.LEGACY_SENT, TIMEOUT): _on_timeout,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Upload, set current, verify; restore on failure
+
+
+@dataclass(frozen=True, kw_only=True)
+class VerifiedUpload:
+    items: tuple[MissionItem, ...]  # as sent (after flavour preparation)
+    current_seq: int | None
+    notes: tuple[str, ...] = ()
+
+
+class Phase(enum.Enum):
+    UPLOAD = "upload"
+    SET_CURRENT = "set current"
+    VERIFY = "verify"
+    RESTORE_UPLOAD = "restore upload"
+    RESTORE_VERIFY = "restore verify"
+    RESTORE_SET_CURRENT = "restore set current"
+
+
+class UploadAndVerify(Transfer):
+    """Upload ``items``, make ``current_seq`` active (if given), download the mission back and
+    compare. On any failure, re-upload ``last_known_good`` (if given), verify it the same way
+    and restore ``restore_current_seq``; the transfer then fails with the *original* error,
+    ``restored`` telling whether the vehicle is back on the known-good mission.
+
+    A timeout waiting only for the final MISSION_ACK (every item was requested) is not final:
+    the verification download decides (the ack may simply have been lost).
+    """
+
+    def __init__(
+        self,
+        items: Sequence[MissionItem],
+        peer: Peer,
+        timing: Timing = Timing(),
+        *,
+        current_seq: int | None = None,
+        last_known_good: Sequence[MissionItem] | None = None,
+        restore_current_seq: int | None = None,
+        restore_attempts: int = 2,
+        phase_attempts: int = 2,
+    ) -> None:
+        super().__init__(peer, timing, 0)
+        self.items = prepare_for_upload(items, flavour=peer.flavour, current_seq=current_seq)
+        self.current_seq = current_seq
+        self.last_known_good = None if last_known_good is None else prepare_for_upload(
+            last_known_good, flavour=peer.flavour, current_seq=restore_current_seq)
+        self.restore_current_seq = restore_current_seq
+        self.restore_attempts = restore_attempts
+        self.phase_attempts = phase_attempts
+        self._phase_tries: dict[Phase, int] = {}
+        self.phase = Phase.UPLOAD
+        self.sub: Transfer | None = None
+        self.phases_log: list[str] = []
+        self._notes: list[str] = []
+        self._original_error: MissionError | None = None
+        self._restore_tries = 0
+        self._upload_legacy: frozenset[int] = frozenset()
+        self._restore_legacy: frozenset[int] = frozenset()
+
+    @property
+    def deadline(self) -> float | None:  # type: ignore[override]
+        return None if self.sub is None or self.done else self.sub.deadline
+
+    @deadline.setter
+    def deadline(self, value: float | None) -> None:
+        pass  # derived from the running sub-transfer
+
+    def _start(self, now: float) -> list[Message]:
+        validate_mission(self.items, flavour=self.peer.flavour)
+        if self.current_seq is not None and not 0 <= self.current_seq < len(self.items):
+            raise MissionError(MissionErrorReason.INVALID_MISSION,
+                               detail=f"current_seq {self.current_seq} outside the {len(self.items)}-item mission")
+        if self.last_known_good is not None:
+            validate_mission(self.last_known_good, flavour=self.peer.flavour)
+        self.state = State.RUNNING
+        return self._begin(Phase.UPLOAD, UploadTransfer(self.items, self.peer, self.timing), now)
+
+    def _begin(self, phase: Phase, sub: Transfer, now: float) -> list[Message]:
+        self._phase_tries[phase] = self._phase_tries.get(phase, 0) + 1
+        self.phase = phase
+        self.sub = sub
+        self.phases_log.append(phase.value)
+        out = sub.start(now)
+        return out + self._advance(now)
+
+    def receive(self, msg: Message, now: float) -> list[Message]:
+        if self.done or self.sub is None:
+            return []
+        return self._count(self.sub.receive(msg, now) + self._advance(now))
+
+    def poll(self, now: float) -> list[Message]:
+        if self.done or self.sub is None:
+            return []
+        return self._count(self.sub.poll(now) + self._advance(now))
+
+    def cancel(self, now: float, detail: str = "cancelled by us") -> list[Message]:
+        if self.done:
+            return []
+        out = self.sub.cancel(now, detail) if self.sub is not None else []
+        self._fail(MissionError(MissionErrorReason.CANCELLED, detail=detail,
+                                restored=None if self.last_known_good is None else False))
+        return self._count(out)
+
+    def _advance(self, now: float) -> list[Message]:
+        """Move to the next phase when the running sub-transfer has finished."""
+        sub = self.sub
+        if sub is None or not sub.done:
+            return []
+        ph = self.phase
+        err = sub.error
+        if ph is Phase.UPLOAD:
+            if err is None:
+                self._upload_legacy = sub.result.legacy_seqs
+                return self._after_upload(now)
+            assert isinstance(sub, UploadTransfer)
+            if err.reason is MissionErrorReason.TIMEOUT and sub.all_items_sent:
+                self._notes.append("final MISSION_ACK not received; deciding by download")
+                self._upload_legacy = frozenset(sub._legacy)
+                return self._after_upload(now)
+            return self._failure(err, now)
+        if ph is Phase.SET_CURRENT:
+            if err is None:
+                return self._begin(Phase.VERIFY, DownloadTransfer(self.peer, self.timing), now)
+            if self._may_repeat(ph, err):
+                return self._begin(ph, SetCurrentTransfer(self.current_seq or 0, self.peer, self.timing), now)
+            return self._failure(err, now)
+        if ph is Phase.VERIFY:
+            if err is not None and self._may_repeat(ph, err):
+                return self._begin(ph, DownloadTransfer(self.peer, self.timing), now)
+            if err is not None:
+                return self._failure(MissionError(err.reason, ack_code=err.ack_code,
+                                                  detail=f"verification download failed: {err.detail}"), now)
+            got: DownloadResult = sub.result
+            diff = compare_missions(self.items, got.items, flavour=self.peer.flavour,
+                                    loose_seqs=self._upload_legacy | got.legacy_seqs)
+            if diff is not None:
+                return self._failure(MissionError(MissionErrorReason.VERIFY_MISMATCH, detail=diff), now)
+            self._succeed(VerifiedUpload(items=self.items, current_seq=self.current_seq, notes=tuple(self._notes)))
+            return []
+        # restore phases
+        assert self._original_error is not None and self.last_known_good is not None
+        if ph is Phase.RESTORE_UPLOAD:
+            assert isinstance(sub, UploadTransfer)
+            if err is None or (err.reason is MissionErrorReason.TIMEOUT and sub.all_items_sent):
+                self._restore_legacy = frozenset(sub._legacy)
+                return self._begin(Phase.RESTORE_VERIFY, DownloadTransfer(self.peer, self.timing), now)
+            return self._restore_again(now, f"restore upload failed: {err}")
+        if ph is Phase.RESTORE_VERIFY:
+            if err is not None:
+                return self._restore_again(now, f"restore verification failed: {err}")
+            got = sub.result
+            diff = compare_missions(self.last_known_good, got.items, flavour=self.peer.flavour,
+                                    loose_seqs=got.legacy_seqs | self._restore_legacy)
+            if diff is not None:
+                return self._restore_again(now, f"restored mission differs: {diff}")
+            if self.restore_current_seq is not None:
+                return self._begin(Phase.RESTORE_SET_CURRENT,
+                                   SetCurrentTransfer(self.restore_current_seq, self.peer, self.timing), now)
+            self._fail(self._original_error.with_restored(True))
+            return []
+        if ph is Phase.RESTORE_SET_CURRENT:
+            extra = "" if err is None else f"mission restored but setting item {self.restore_current_seq} failed: {err}"
+            self._fail(self._original_error.with_restored(True, extra))
+            return []
+        raise AssertionError(ph)  # pragma: no cover
+
+    def _may_repeat(self, phase: Phase, err: MissionError) -> bool:
+        """A set-current or verification step that only ran out of retries is tried again
+        (the mission on the vehicle may well be right) up to ``phase_attempts`` times."""
+        if err.reason not in (MissionErrorReason.TIMEOUT, MissionErrorReason.NOT_CONFIRMED):
+            return False
+        if self._phase_tries.get(phase, 0) >= self.phase_attempts:
+            return False
+        self._notes.append(f"{phase.value} repeated after: {err}")
+        return True
+
+    def _after_upload(self, now: float) -> list[Message]:
+        if self.current_seq is not None:
+            return self._begin(Phase.SET_CURRENT, SetCurrentTransfer(self.current_seq, self.peer, self.timing), now)
+        return self._begin(Phase.VERIFY, DownloadTransfer(self.peer, self.timing), now)
+
+    def _failure(self, err: MissionError, now: float) -> list[Message]:
+        detail = f"{self.phase.value}: {err.detail}" if err.detail else self.phase.value
+        self._original_error = MissionError(err.reason, ack_code=err.ack_code, detail=detail)
+        if self.last_known_good is None:
+            self._fail(self._original_error)
+            return []
+        return self._restore(now)
+
+    def _restore(self, now: float) -> list[Message]:
+        self._restore_tries += 1
+        return self._begin(Phase.RESTORE_UPLOAD, UploadTransfer(self.last_known_good or (), self.peer, self.timing), now)
+
+    def _restore_again(self, now: float, why: str) -> list[Message]:
+        self._notes.append(why)
+        if self._restore_tries < self.restore_attempts:
+            return self._restore(now)
+        assert self._original_error is not None
+        self._fail(self._original_error.with_restored(False, why))
+        return []
+
+
+__all__ = [
+    "ClearTransfer", "DownloadResult", "DownloadTransfer", "Flavour", "MissionError", "MissionErrorReason",
+    "Peer", "SetCurrentTransfer", "State", "Timing", "Transfer", "UploadAndVerify", "UploadResult",
+    "UploadTransfer", "VerifiedUpload", "compare_missions", "prepare_for_upload", "reason_for_ack",
+    "validate_mission",
+]

@@ -1,0 +1,107 @@
+"""Check K candidate trajectories against N predicted tracks, in time, vectorised.
+
+Each candidate is a set of straight constant-velocity segments (:class:`Segments`); each track
+moves in a straight line from its predicted position (the paper's non-manoeuvring intruder).
+For segment ``s`` of candidate ``k`` and track ``n`` the relative motion is
+
+    R(tau) = (p_n + v_n (t0_ks + tau)) - (p0_ks + v_ks tau),  tau in [0, dur_ks]
+
+and :func:`companion.detection.entry_exit_times` on ``(K, S, N)`` gives whether it enters the
+safety volume inflated by the track's uncertainty (``inflate_m``, per track).
+
+Cost control: a bounding-box pre-test on each ``(k, s, n)`` (the relative motion's box over the
+segment against the volume's box at twice its size) selects the few pairs that can matter; only
+those go through the exact entry/exit solve and the clipped closest-approach distance. Pairs
+outside the box are at least one volume extent clear, and that figure caps the reported
+separation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from companion.detection import SafetyVolume, entry_exit_times
+from companion.planner.trajectory import Segments
+
+NEAR_FACTOR = 2.0  # boxes this many volume extents wide are examined exactly
+
+
+@dataclass(frozen=True, kw_only=True)
+class Clearance:
+    """Per candidate (``(K,)`` arrays): ``first_entry_s`` first time any track enters the
+    inflated volume (``inf``: clear); ``min_sep_m`` smallest centre-to-centre distance to any
+    track along the trajectory (capped at the near-box size); ``min_margin_m`` smallest
+    ``distance - (horizontal extent + inflation)`` (negative: inside; the best-effort score);
+    ``track_entry_s`` ``(K, N)`` first entry time per track."""
+
+    first_entry_s: NDArray[np.float64]
+    min_sep_m: NDArray[np.float64]
+    min_margin_m: NDArray[np.float64]
+    track_entry_s: NDArray[np.float64]
+
+    @property
+    def clear(self) -> NDArray[np.bool_]:
+        return ~np.isfinite(self.first_entry_s)
+
+
+def check(
+    segs: Segments,
+    pos_ned: NDArray[np.float64],
+    vel_ned: NDArray[np.float64],
+    volume: SafetyVolume,
+    inflate_m: NDArray[np.float64],
+) -> Clearance:
+    """Clearance of each of ``K`` trajectories against ``N`` tracks (``pos_ned``, ``vel_ned``:
+    (N, 3) NED at now; ``inflate_m``: (N,) metres added to the volume for each track)."""
+    K, S = segs.t0_s.shape
+    N = pos_ned.shape[0]
+    cap = NEAR_FACTOR * volume.bounding_radius_m
+    if N == 0:
+        inf = np.full(K, np.inf)
+        return Clearance(first_entry_s=inf, min_sep_m=np.full(K, cap), min_margin_m=np.full(K, cap), track_entry_s=np.full((K, 0), np.inf))
+    ext_h = NEAR_FACTOR * (volume.horizontal_extent_m + inflate_m)  # (N,)
+    ext_v = NEAR_FACTOR * (volume.vertical_extent_m + inflate_m)
+    t0 = segs.t0_s[..., None]  # (K, S, 1)
+    dur = segs.dur_s[..., None]
+    live = segs.dur_s > 0.0
+    mask = np.broadcast_to(live[..., None], (K, S, N)).copy()
+    # per-axis box test without materialising (K, S, N, 3)
+    for ax, ext in ((0, ext_h), (1, ext_h), (2, ext_v)):
+        r0 = pos_ned[:, ax] + vel_ned[:, ax] * t0 - segs.pos0_ned[..., ax, None]
+        r1 = r0 + (vel_ned[:, ax] - segs.vel_ned[..., ax, None]) * dur
+        lo = np.minimum(r0, r1)
+        hi = np.maximum(r0, r1)
+        mask &= (lo < ext) & (hi > -ext)
+    kk, ss, nn = np.nonzero(mask)
+    track_entry = np.full((K, N), np.inf)
+    min_sep = np.full(K, cap)
+    min_margin = np.full(K, cap - volume.horizontal_extent_m)
+    if kk.size:
+        t0p = segs.t0_s[kk, ss]
+        durp = segs.dur_s[kk, ss]
+        r = pos_ned[nn] + vel_ned[nn] * t0p[:, None] - segs.pos0_ned[kk, ss]
+        w = vel_ned[nn] - segs.vel_ned[kk, ss]
+        infl = inflate_m[nn]
+        te, _ = entry_exit_times(r, w, volume, durp, infl)
+        abs_te = t0p + te
+        np.minimum.at(track_entry, (kk, nn), abs_te)
+        ww = (w * w).sum(-1)
+        rw = (r * w).sum(-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ts = np.where(ww > 1e-12, -rw / np.where(ww > 1e-12, ww, 1.0), 0.0)
+        ts = np.clip(ts, 0.0, durp)
+        d = np.linalg.norm(r + w * ts[:, None], axis=-1)
+        np.minimum.at(min_sep, kk, d)
+        np.minimum.at(min_margin, kk, d - (volume.horizontal_extent_m + infl))
+    return Clearance(
+        first_entry_s=track_entry.min(axis=1),
+        min_sep_m=min_sep,
+        min_margin_m=min_margin,
+        track_entry_s=track_entry,
+    )
+
+
+__all__ = ["Clearance", "NEAR_FACTOR", "check"]

@@ -1,0 +1,221 @@
+"""Pieces shared by the seed and optimal strategies: track arrays, threat reports, plan paths."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from companion.detection import AlertState, Conflicts, SafetyVolume, closest_approach
+from companion.model import OwnState, ThreatLevel, Waypoint
+from companion.planner import AvoidancePlan, RouteContext, ThreatInfo
+from companion.planner.clearance import Clearance, check
+from companion.planner.route import waypoints_ned
+from companion.planner.trajectory import Segments, VehicleLimits, build_segments
+
+MAX_TAIL_WAYPOINTS = 6  # route waypoints after the rejoin included in a checked trajectory
+
+
+def own_course(own: OwnState, route: RouteContext, limits: VehicleLimits) -> tuple[NDArray[np.float64], float]:
+    """Unit horizontal course (3,) and ground speed (m/s) to plan with: the ownship's velocity,
+    or (nearly stopped) the direction to the next waypoint at cruise speed."""
+    v = own.vel_ned
+    gs = math.hypot(v[0], v[1])
+    if gs >= 1.0:
+        return np.array([v[0] / gs, v[1] / gs, 0.0]), gs
+    target = route.waypoints[0] if route.waypoints else route.leg_start
+    d = target.pos_ned - own.pos_ned
+    h = math.hypot(d[0], d[1])
+    if h < 1e-6:
+        return np.array([1.0, 0.0, 0.0]), limits.cruise_speed_mps
+    return np.array([d[0] / h, d[1] / h, 0.0]), limits.cruise_speed_mps
+
+
+def path_vertices(
+    plan_wps: list[Waypoint] | tuple[Waypoint, ...],
+    route: RouteContext,
+    rejoin_index: int,
+    speed_mps: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Vertices (M, 3) NED and per-leg speeds (M,) of "fly ``plan_wps`` then the route from
+    ``rejoin_index``". A waypoint's ``speed_mps`` holds for its leg and the following ones until
+    another is set (DO_CHANGE_SPEED semantics)."""
+    wps = list(plan_wps) + list(route.waypoints[rejoin_index : rejoin_index + MAX_TAIL_WAYPOINTS])
+    if not wps:
+        wps = [route.leg_start]
+    speeds = []
+    cur = speed_mps
+    for w in wps:
+        if w.speed_mps is not None:
+            cur = w.speed_mps
+        speeds.append(cur)
+    return waypoints_ned(wps), np.array(speeds, float)
+
+
+def segments_for(
+    own: OwnState,
+    paths: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
+    limits: VehicleLimits,
+    horizon_s: float,
+) -> Segments:
+    """Build segments for several (vertices, speeds) paths, padding to a common vertex count."""
+    m = max(p[0].shape[0] for p in paths)
+    K = len(paths)
+    verts = np.empty((K, m, 3))
+    spd = np.empty((K, m))
+    for k, (v, s) in enumerate(paths):
+        n = v.shape[0]
+        verts[k, :n] = v
+        verts[k, n:] = v[-1]
+        spd[k, :n] = s
+        spd[k, n:] = s[-1]
+    return build_segments(own.pos_ned, own.vel_ned, verts, spd, limits, horizon_s)
+
+
+class TrackArrays:
+    """The planner's view of a ``TrackSet``: arrays plus the inflation per track."""
+
+    def __init__(self, tracks, sigma_factor: float, keep: NDArray[np.bool_] | None = None) -> None:  # noqa: ANN001
+        sel = slice(None) if keep is None else keep
+        self.ids = np.asarray(tracks.ids)[sel]
+        self.is_radar = np.asarray(tracks.is_radar)[sel]
+        self.pos = np.asarray(tracks.pos_ned, float).reshape(-1, 3)[sel]
+        self.vel = np.asarray(tracks.vel_ned, float).reshape(-1, 3)[sel]
+        self.sigma = np.asarray(tracks.sigma_m, float)[sel]
+        self.stationary = np.asarray(tracks.stationary)[sel]
+        self.inflate = sigma_factor * self.sigma
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+
+def prefilter(
+    own: OwnState, tracks, reach_m: float, horizon_s: float, own_speed_mps: float  # noqa: ANN001
+) -> NDArray[np.bool_]:
+    """Cheap bounding test: can the track come within ``reach_m`` of anywhere the ownship can be
+    within the horizon? Own reachable set: a sphere of radius ``own_speed * horizon`` about the
+    current position; the track's path over the horizon is a segment. Returns (n,) bool."""
+    pos = np.asarray(tracks.pos_ned, float).reshape(-1, 3)
+    vel = np.asarray(tracks.vel_ned, float).reshape(-1, 3)
+    if pos.shape[0] == 0:
+        return np.zeros(0, bool)
+    r = pos - own.pos_ned
+    rv = (r * vel).sum(-1)
+    vv = (vel * vel).sum(-1)
+    t = np.clip(np.where(vv > 1e-12, -rv / np.where(vv > 1e-12, vv, 1.0), 0.0), 0.0, horizon_s)
+    d = np.linalg.norm(r + vel * t[:, None], axis=-1)
+    return d <= own_speed_mps * horizon_s + reach_m
+
+
+def threat_report(
+    own: OwnState,
+    ta: TrackArrays,
+    entry_s: NDArray[np.float64],
+    alerts: AlertState,
+    safety_cfg,  # noqa: ANN001
+) -> tuple[tuple[ThreatInfo, ...], ThreatLevel]:
+    """ThreatInfo for tracks with a finite entry time ``entry_s`` (N,) along the trajectory the
+    vehicle would fly; levels through ``alerts`` (with hysteresis). CPA figures are the paper's
+    straight-line ones (eqs 4-6) on the current velocity."""
+    if len(ta) == 0:
+        alerts.reset()
+        return (), ThreatLevel.NONE
+    cpa = closest_approach(own.pos_ned, own.vel_ned, ta.pos, ta.vel)
+    threat = np.isfinite(entry_s)
+    conflicts = Conflicts(cpa=cpa, t_entry_s=entry_s, t_exit_s=np.where(threat, entry_s, -np.inf), threat=threat, inside=entry_s <= 0.0)
+    # ADS-B and radar id spaces are separate: key the alert memory on (id, sensor)
+    keys = ta.ids.astype(np.int64) * 2 + ta.is_radar.astype(np.int64)
+    levels = alerts.update(keys, conflicts, safety_cfg)
+    out = []
+    for n in np.flatnonzero(threat):
+        out.append(
+            ThreatInfo(
+                track_id=int(ta.ids[n]),
+                is_radar=bool(ta.is_radar[n]),
+                level=ThreatLevel(int(levels[n])),
+                t_cpa_s=float(cpa.t_cpa_s[n]),
+                d_cpa_m=float(cpa.d_cpa_m[n]),
+                horizontal_cpa_m=float(cpa.horizontal_cpa_m[n]),
+                vertical_cpa_m=float(cpa.vertical_cpa_m[n]),
+                t_entry_s=float(entry_s[n]),
+            )
+        )
+    out.sort(key=lambda t: t.t_entry_s)
+    level = ThreatLevel(int(levels.max())) if levels.size else ThreatLevel.NONE
+    return tuple(out), level
+
+
+def check_paths(
+    own: OwnState,
+    paths: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
+    ta: TrackArrays,
+    volume: SafetyVolume,
+    limits: VehicleLimits,
+    horizon_s: float,
+    margin_m: float,
+) -> tuple[Segments, Clearance]:
+    segs = segments_for(own, paths, limits, horizon_s)
+    return segs, check(segs, ta.pos, ta.vel, volume, ta.inflate + margin_m)
+
+
+def first_leg_figures(own: OwnState, wps: tuple[Waypoint, ...], speed_mps: float) -> tuple[float, float]:
+    """Distance (m, horizontal) and time (s) from the ownship to the first avoidance waypoint."""
+    if not wps:
+        return 0.0, 0.0
+    d = math.hypot(wps[0].north_m - own.north_m, wps[0].east_m - own.east_m)
+    s = wps[0].speed_mps or speed_mps
+    return d, d / max(s, 1e-6)
+
+
+def same_plan(a: AvoidancePlan | None, b: AvoidancePlan | None, tol_m: float = 1.0) -> bool:
+    if a is None or b is None:
+        return a is b
+    if a.rejoin_index != b.rejoin_index or len(a.waypoints) != len(b.waypoints):
+        return False
+    for wa, wb in zip(a.waypoints, b.waypoints):
+        if max(abs(wa.north_m - wb.north_m), abs(wa.east_m - wb.east_m), abs(wa.alt_m - wb.alt_m)) > tol_m:
+            return False
+        if (wa.speed_mps is None) != (wb.speed_mps is None) or (wa.speed_mps and abs(wa.speed_mps - (wb.speed_mps or 0)) > 0.1):
+            return False
+    return True
+
+
+def remaining_waypoints(own: OwnState, wps: tuple[Waypoint, ...], start_index: int, acceptance_m: float) -> int:
+    """Advance ``start_index`` past plan waypoints the vehicle has reached (within the acceptance
+    radius) or passed (beyond the end of the leg to it, the guidance's "passed" rule)."""
+    i = start_index
+    prev = None
+    while i < len(wps):
+        w = wps[i]
+        d = math.hypot(w.north_m - own.north_m, w.east_m - own.east_m)
+        if d <= acceptance_m:
+            i += 1
+            prev = w
+            continue
+        if prev is not None or i > 0:
+            a = prev if prev is not None else wps[i - 1]
+            leg = np.array([w.north_m - a.north_m, w.east_m - a.east_m])
+            ll = float(np.hypot(*leg))
+            if ll > 1e-6:
+                along = float(np.array([own.north_m - a.north_m, own.east_m - a.east_m]) @ leg) / ll
+                if along > ll:
+                    i += 1
+                    prev = w
+                    continue
+        break
+    return i
+
+
+__all__ = [
+    "TrackArrays",
+    "check_paths",
+    "first_leg_figures",
+    "own_course",
+    "path_vertices",
+    "prefilter",
+    "remaining_waypoints",
+    "same_plan",
+    "segments_for",
+    "threat_report",
+]

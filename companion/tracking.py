@@ -1,0 +1,389 @@
+"""Traffic tracking: ADS-B and radar reports -> dead-reckoned tracks with uncertainty.
+
+Pure core: every call takes ``now`` (seconds, the caller's clock); no I/O, no wall clock.
+
+Model (one track per ``(sensor, id)``: ADS-B tracks are keyed by ICAO address, radar tracks by
+obstacle id, and the two key spaces are kept apart so an ICAO and an obstacle id that happen to
+be equal never merge):
+
+- Position is stored at the time of its last accepted report, ``t_ref``; :meth:`Tracker.predict`
+  dead-reckons every track to ``now`` with constant velocity (the paper: "in the absence of radar
+  data predict the future position"), vectorised over ``(n, 3)`` arrays.
+- Velocity comes from the report when ``velocity_valid`` (ADS-B), otherwise it is **estimated
+  with an alpha-beta filter** over successive positions: initialised by the two-point difference
+  at the second report, then ``x <- x_p + alpha r``, ``v <- v + (beta / dt) r`` with the residual
+  ``r = z - x_p`` and the Benedict-Bordner gain ``beta = alpha^2 / (2 - alpha)``
+  (``tracking.radar_alpha``). Constant-velocity targets are tracked without lag.
+- Uncertainty (1-sigma, metres) at ``now``: ``sigma = sigma_ref + coast_sigma_growth_mps * age``
+  where ``age = now - t_ref``; ``sigma_ref = position_sigma_m`` (doubled while a position-only
+  track has no velocity estimate yet). Declared/observed stationary tracks do not grow.
+  A track is ``stale`` (coasting) once ``age > stale_after_s`` and dropped once
+  ``age > drop_after_s``.
+- Own echo: ADS-B reports with our ICAO (``tracking.own_icao``), or ADS-B reports co-located
+  (``own_echo_distance_m``) and co-moving (``own_echo_speed_mps``) with the ownship, are ignored.
+- Plausibility (each counted in :attr:`Tracker.counters`): non-finite numbers (``rejected_nan``);
+  horizontal range from home above ``max_range_m`` or ``|alt| > max_abs_alt_m``
+  (``rejected_range``); reported or first-estimated speed above ``max_speed_mps``
+  (``rejected_speed``, also a second radar fix implying more than that); a position farther from the dead-reckoned track than
+  ``jump_gate_m + 0.5 max_accel_mps2 dt^2 + 3 sigma`` (``rejected_jump``); reports older than the
+  track (``rejected_old``) or more than :data:`FUTURE_TOLERANCE_S` ahead of ``now``
+  (``rejected_time``). After :data:`JUMP_REINIT_COUNT` consecutive jump rejections the track is
+  re-initialised from the new report and flagged ``suspect`` (a spoof-like or re-used address:
+  the planner still sees it, so a real aircraft is never silently lost).
+- ``suspect`` (basic, sticky for the life of the track): set by a re-initialisation after jumps,
+  or when an ADS-B report's velocity disagrees with its own position change by more than
+  ``10 m/s + 4.3 sigma / dt`` (position noise on two fixes, ~3 sigma).
+- Memory is bounded by ``max_tracks``: a new track beyond it evicts the track with the oldest
+  report (``evicted``).
+
+Storage is a set of preallocated arrays with a dense prefix ``[0, n)`` of live rows and a dict
+``(is_radar, id) -> row``; removal swaps the last row in. ``predict`` has no per-track Python loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from companion.config import TrackingConfig
+from companion.model import OwnState, TrafficReport
+
+#: Reports stamped more than this ahead of ``now`` are rejected (clock error or forgery).
+FUTURE_TOLERANCE_S = 1.0
+#: Consecutive jump rejections after which a track is re-initialised (and flagged suspect).
+JUMP_REINIT_COUNT = 3
+#: Updates needed before a slow track counts as an observed stationary obstacle.
+STATIONARY_MIN_UPDATES = 3
+
+COUNTER_NAMES = (
+    "accepted",
+    "created",
+    "rejected_nan",
+    "rejected_range",
+    "rejected_speed",
+    "rejected_jump",
+    "rejected_old",
+    "rejected_time",
+    "own_echo",
+    "reinitialised",
+    "suspect",
+    "dropped",
+    "evicted",
+)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrackSet:
+    """All live tracks predicted to ``t_s``. Every array has length ``n`` along axis 0.
+
+    ``pos_ned`` (n, 3) metres in the local NED frame (down = -altitude), dead-reckoned to ``t_s``;
+    ``vel_ned`` (n, 3) m/s; ``sigma_m`` (n,) 1-sigma position uncertainty at ``t_s``;
+    ``age_s`` (n,) seconds since the last accepted report. The arrays are copies: the caller
+    may keep them.
+    """
+
+    t_s: float
+    ids: NDArray[np.int64]
+    is_radar: NDArray[np.bool_]
+    pos_ned: NDArray[np.float64]
+    vel_ned: NDArray[np.float64]
+    sigma_m: NDArray[np.float64]
+    stale: NDArray[np.bool_]
+    stationary: NDArray[np.bool_]
+    suspect: NDArray[np.bool_]
+    age_s: NDArray[np.float64]
+
+    @staticmethod
+    def empty(t_s: float) -> "TrackSet":
+        return TrackSet(
+            t_s=t_s,
+            ids=np.zeros(0, dtype=np.int64),
+            is_radar=np.zeros(0, dtype=bool),
+            pos_ned=np.zeros((0, 3)),
+            vel_ned=np.zeros((0, 3)),
+            sigma_m=np.zeros(0),
+            stale=np.zeros(0, dtype=bool),
+            stationary=np.zeros(0, dtype=bool),
+            suspect=np.zeros(0, dtype=bool),
+            age_s=np.zeros(0),
+        )
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+    def index_of(self, track_id: int, *, is_radar: bool | None = None) -> int | None:
+        """Row of ``track_id`` (optionally of one sensor kind), or None."""
+        mask = self.ids == track_id
+        if is_radar is not None:
+            mask &= self.is_radar == is_radar
+        rows = np.flatnonzero(mask)
+        return int(rows[0]) if rows.size else None
+
+
+class Tracker:
+    """Stateful but pure track table. See the module docstring for the model."""
+
+    def __init__(self, cfg: TrackingConfig) -> None:
+        self.cfg = cfg
+        self.counters: dict[str, int] = {name: 0 for name in COUNTER_NAMES}
+        self._beta = cfg.radar_alpha**2 / (2.0 - cfg.radar_alpha)
+        self._n = 0
+        self._rows: dict[tuple[bool, int], int] = {}
+        self._alloc(min(64, cfg.max_tracks))
+
+    # ---------------------------------------------------------------- storage
+    # One float matrix per track row (a single read and a single write per report keeps
+    # update() cheap), with named column views for the vectorised predict():
+    _POS, _VEL, _T, _SIG, _GROW = slice(0, 3), slice(3, 6), 6, 7, 8
+    # One int matrix: velocity known (0/1), accepted updates, consecutive jump rejections.
+    _KNOWN, _UPD, _JUMPS = 0, 1, 2
+
+    def _alloc(self, cap: int) -> None:
+        f = np.zeros((cap, 9), dtype=np.float64)
+        i = np.zeros((cap, 3), dtype=np.int64)
+        ids = np.zeros(cap, dtype=np.int64)
+        radar = np.zeros(cap, dtype=bool)
+        stationary = np.zeros(cap, dtype=bool)
+        suspect = np.zeros(cap, dtype=bool)
+        if hasattr(self, "_f"):
+            n = self._n
+            f[:n], i[:n], ids[:n] = self._f[:n], self._i[:n], self._ids[:n]
+            radar[:n], stationary[:n], suspect[:n] = self._radar[:n], self._stationary[:n], self._suspect[:n]
+        self._f, self._i, self._ids, self._radar = f, i, ids, radar
+        self._stationary, self._suspect = stationary, suspect
+        self._cap = cap
+
+    _FIELDS = ("_f", "_i", "_ids", "_radar", "_stationary", "_suspect")
+
+    def _remove_row(self, row: int) -> None:
+        last = self._n - 1
+        key = (bool(self._radar[row]), int(self._ids[row]))
+        del self._rows[key]
+        if row != last:
+            for name in self._FIELDS:
+                arr = getattr(self, name)
+                arr[row] = arr[last]
+            self._rows[(bool(self._radar[row]), int(self._ids[row]))] = row
+        self._n = last
+
+    def _new_row(self, key: tuple[bool, int]) -> int:
+        if self._n >= self.cfg.max_tracks:
+            oldest = int(np.argmin(self._f[: self._n, self._T]))
+            self._remove_row(oldest)
+            self.counters["evicted"] += 1
+        if self._n >= self._cap:
+            self._alloc(min(self.cfg.max_tracks, 2 * self._cap))
+        row = self._n
+        self._n += 1
+        self._rows[key] = row
+        return row
+
+    def __len__(self) -> int:
+        return self._n
+
+    def reset(self) -> None:
+        """Forget every track (counters are kept)."""
+        self._n = 0
+        self._rows.clear()
+
+    # ---------------------------------------------------------------- update
+    def update(self, report: TrafficReport, now: float, own: OwnState | None = None) -> bool:
+        """Fold one report received at ``now`` into the table. Returns True if accepted.
+
+        ``own`` (optional) enables co-located/co-moving own-echo rejection for ADS-B reports.
+        """
+        cfg = self.cfg
+        c = self.counters
+        t = float(report.t_s)
+        n_, e_, a_ = float(report.north_m), float(report.east_m), float(report.alt_m)
+        vn, ve, vu = float(report.v_north_mps), float(report.v_east_mps), float(report.v_up_mps)
+        declared_static = bool(report.stationary)
+        vel_valid = bool(report.velocity_valid) and not declared_static
+        if not (math.isfinite(t) and math.isfinite(n_) and math.isfinite(e_) and math.isfinite(a_)) or (
+            vel_valid and not (math.isfinite(vn) and math.isfinite(ve) and math.isfinite(vu))
+        ):
+            c["rejected_nan"] += 1
+            return False
+        if math.hypot(n_, e_) > cfg.max_range_m or abs(a_) > cfg.max_abs_alt_m:
+            c["rejected_range"] += 1
+            return False
+        if not vel_valid:
+            vn = ve = vu = 0.0
+        elif math.sqrt(vn * vn + ve * ve + vu * vu) > cfg.max_speed_mps:
+            c["rejected_speed"] += 1
+            return False
+        if t > now + FUTURE_TOLERANCE_S:
+            c["rejected_time"] += 1
+            return False
+        is_radar = report.source == "radar"
+        if not is_radar:
+            if cfg.own_icao is not None and int(report.track_id) == cfg.own_icao:
+                c["own_echo"] += 1
+                return False
+            if own is not None and vel_valid and self._is_own_echo(t, n_, e_, a_, vn, ve, vu, own):
+                c["own_echo"] += 1
+                return False
+
+        key = (is_radar, int(report.track_id))
+        z = (n_, e_, -a_)
+        v_rep = (vn, ve, -vu)
+        row = self._rows.get(key)
+        if row is None:
+            row = self._new_row(key)
+            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+            c["created"] += 1
+            c["accepted"] += 1
+            return True
+
+        f = self._f[row].tolist()
+        known_i, updates, jumps = self._i[row].tolist()
+        dt = t - f[6]
+        if dt <= 0.0:
+            # Same-time duplicates (two sensors, a resend) or out-of-order reports carry no news.
+            c["rejected_old"] += 1
+            return False
+
+        x = f[0:3]
+        v = f[3:6]
+        vel_known = bool(known_i)
+        if vel_known:
+            xp = [x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt]
+            sigma = f[7] + f[8] * dt
+            gate = cfg.jump_gate_m + 0.5 * cfg.max_accel_mps2 * dt * dt + 3.0 * sigma
+        else:
+            # Second fix of a position-only track: the implied speed must be possible.
+            xp = x
+            gate = cfg.max_speed_mps * dt + 3.0 * f[7]
+        r = [z[0] - xp[0], z[1] - xp[1], z[2] - xp[2]]
+        miss = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        if miss > gate:
+            jumps += 1
+            if jumps < JUMP_REINIT_COUNT:
+                self._i[row, self._JUMPS] = jumps
+                c["rejected_jump" if vel_known else "rejected_speed"] += 1
+                return False
+            # Persistently elsewhere: believe the new position, but mark the track.
+            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+            self._mark_suspect(row)
+            c["reinitialised"] += 1
+            c["accepted"] += 1
+            return True
+
+        if vel_valid:
+            if dt >= 0.2:
+                mv = v if vel_known else v_rep
+                dvn = (z[0] - x[0]) / dt - 0.5 * (v_rep[0] + mv[0])
+                dve = (z[1] - x[1]) / dt - 0.5 * (v_rep[1] + mv[1])
+                dvd = (z[2] - x[2]) / dt - 0.5 * (v_rep[2] + mv[2])
+                if math.sqrt(dvn * dvn + dve * dve + dvd * dvd) > 10.0 + 4.3 * cfg.position_sigma_m / dt:
+                    self._mark_suspect(row)
+            new_x, new_v = z, v_rep
+        elif declared_static:
+            new_x, new_v = z, (0.0, 0.0, 0.0)
+        elif not vel_known:
+            new_x = z
+            new_v = ((z[0] - x[0]) / dt, (z[1] - x[1]) / dt, (z[2] - x[2]) / dt)
+        else:
+            a = cfg.radar_alpha
+            k = self._beta / dt
+            new_x = (xp[0] + a * r[0], xp[1] + a * r[1], xp[2] + a * r[2])
+            new_v = (v[0] + k * r[0], v[1] + k * r[1], v[2] + k * r[2])
+
+        updates += 1
+        speed = math.sqrt(new_v[0] * new_v[0] + new_v[1] * new_v[1] + new_v[2] * new_v[2])
+        stationary = declared_static or (updates >= STATIONARY_MIN_UPDATES and speed < cfg.stationary_speed_mps)
+        if stationary:
+            out_v: tuple[float, ...] = (0.0, 0.0, 0.0)
+            growth = 0.0
+        else:
+            out_v = tuple(new_v)
+            growth = cfg.coast_sigma_growth_mps
+        self._f[row] = (*new_x, *out_v, t, cfg.position_sigma_m, growth)
+        self._i[row] = (1, updates, 0)
+        if stationary != bool(self._stationary[row]):
+            self._stationary[row] = stationary
+        c["accepted"] += 1
+        return True
+
+    def _init_row(
+        self,
+        row: int,
+        key: tuple[bool, int],
+        t: float,
+        z: tuple[float, float, float],
+        v_rep: tuple[float, float, float],
+        vel_valid: bool,
+        stationary: bool,
+    ) -> None:
+        cfg = self.cfg
+        known = vel_valid or stationary
+        v = v_rep if vel_valid else (0.0, 0.0, 0.0)
+        # No velocity yet: the position is all we know, so widen the uncertainty.
+        sigma = cfg.position_sigma_m * (1.0 if known else 2.0)
+        growth = 0.0 if stationary else cfg.coast_sigma_growth_mps
+        self._f[row] = (*z, *v, t, sigma, growth)
+        self._i[row] = (1 if known else 0, 1, 0)
+        self._ids[row] = key[1]
+        self._radar[row] = key[0]
+        self._stationary[row] = stationary
+        self._suspect[row] = False
+
+    def _mark_suspect(self, row: int) -> None:
+        if not self._suspect[row]:
+            self._suspect[row] = True
+            self.counters["suspect"] += 1
+
+    def _is_own_echo(
+        self, t: float, n_: float, e_: float, a_: float, vn: float, ve: float, vu: float, own: OwnState
+    ) -> bool:
+        """Co-located and co-moving with the ownship (dead-reckoned to the report time). Needs a
+        reported velocity: co-moving cannot be judged from one position."""
+        dt = t - own.t_s
+        dn = n_ - (own.north_m + own.v_north_mps * dt)
+        de = e_ - (own.east_m + own.v_east_mps * dt)
+        da = a_ - (own.alt_m + own.v_up_mps * dt)
+        if math.sqrt(dn * dn + de * de + da * da) > self.cfg.own_echo_distance_m:
+            return False
+        dvn, dve, dvu = vn - own.v_north_mps, ve - own.v_east_mps, vu - own.v_up_mps
+        return math.sqrt(dvn * dvn + dve * dve + dvu * dvu) <= self.cfg.own_echo_speed_mps
+
+    # ---------------------------------------------------------------- predict
+    def predict(self, now: float) -> TrackSet:
+        """Drop tracks older than ``drop_after_s`` and dead-reckon the rest to ``now``."""
+        n = self._n
+        if n == 0:
+            return TrackSet.empty(now)
+        age = now - self._f[:n, self._T]
+        dead = np.flatnonzero(age > self.cfg.drop_after_s)
+        if dead.size:
+            # Highest rows first so that swap-removal never moves a row still to be removed.
+            for row in dead[::-1]:
+                self._remove_row(int(row))
+            self.counters["dropped"] += int(dead.size)
+            n = self._n
+            if n == 0:
+                return TrackSet.empty(now)
+            age = now - self._f[:n, self._T]
+        age_c = np.maximum(age, 0.0)
+        f = self._f[:n]
+        vel = f[:, self._VEL].copy()
+        pos = f[:, self._POS] + vel * age[:, None]
+        sigma = f[:, self._SIG] + f[:, self._GROW] * age_c
+        return TrackSet(
+            t_s=now,
+            ids=self._ids[:n].copy(),
+            is_radar=self._radar[:n].copy(),
+            pos_ned=pos,
+            vel_ned=vel,
+            sigma_m=sigma,
+            stale=age > self.cfg.stale_after_s,
+            stationary=self._stationary[:n].copy(),
+            suspect=self._suspect[:n].copy(),
+            age_s=age_c,
+        )
+
+
+__all__ = ["COUNTER_NAMES", "FUTURE_TOLERANCE_S", "JUMP_REINIT_COUNT", "TrackSet", "Tracker"]

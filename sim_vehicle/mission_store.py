@@ -1,0 +1,249 @@
+"""The vehicle's stored mission and the semantics of changing it, per autopilot flavour.
+
+``ardupilot`` (default):
+  - seq 0 is home (a NAV_WAYPOINT in MAV_FRAME_GLOBAL, AMSL altitude); waypoints start at 1.
+    An uploaded item 0 is accepted on the wire but never moves home: item 0 is always home.
+  - uploads are **not atomic**: :meth:`begin_upload` truncates the stored list at once and
+    :meth:`write_item` writes each item in place as it arrives, so an upload that fails half way
+    leaves new items ``[0, k)`` followed by old ones.
+  - uploading never moves the current index (it is clamped only by :class:`VehicleSim`'s
+    navigation when it runs off the end).
+``px4``:
+  - no home item: seq 0 is the first real item.
+  - uploads are atomic (double-buffered): :meth:`set_mission` at the end of a successful
+    transfer; a failed transfer leaves the old mission untouched.
+  - on upload the item flagged ``current=1`` becomes current; if none is flagged the previous
+    index is kept, clamped to the new length.
+
+Items are :class:`companion.model.MissionItem` in wire numbering. This module is pure.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Literal
+
+from companion.geo import GeoOrigin, local_to_geodetic
+from companion.model import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MissionItem,
+)
+from sim_vehicle.scenario import Scenario
+
+Flavour = Literal["ardupilot", "px4"]
+FLAVOURS: tuple[str, ...] = ("ardupilot", "px4")
+
+MAV_FRAME_MISSION = 2
+
+#: Commands the simulated autopilot can fly. NAV_LAND is deliberately absent: the point-mass
+#: model has no ground, so a landing cannot be simulated honestly and is refused at upload.
+NAV_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF})
+DO_COMMANDS = frozenset({MAV_CMD_DO_CHANGE_SPEED})
+SUPPORTED_COMMANDS = NAV_COMMANDS | DO_COMMANDS
+GLOBAL_FRAMES = frozenset({MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT})
+RELATIVE_FRAMES = frozenset({MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
+POSITION_FRAMES = GLOBAL_FRAMES | RELATIVE_FRAMES
+
+MAX_ITEMS = 700  # storage limit; a bigger MISSION_COUNT gets MAV_MISSION_NO_SPACE
+
+# MAV_MISSION_RESULT values (MAVLink common.xml), kept here so that the core needs no pymavlink.
+MAV_MISSION_ACCEPTED = 0
+MAV_MISSION_ERROR = 1
+MAV_MISSION_UNSUPPORTED_FRAME = 2
+MAV_MISSION_UNSUPPORTED = 3
+MAV_MISSION_NO_SPACE = 4
+MAV_MISSION_INVALID = 5
+MAV_MISSION_INVALID_PARAM5_X = 10
+MAV_MISSION_INVALID_PARAM6_Y = 11
+MAV_MISSION_INVALID_PARAM7 = 12
+MAV_MISSION_INVALID_SEQUENCE = 13
+MAV_MISSION_DENIED = 14
+MAV_MISSION_OPERATION_CANCELLED = 15
+
+
+def check_item(item: MissionItem) -> int:
+    """MAV_MISSION_RESULT for storing ``item``: ACCEPTED or the reason it cannot be flown."""
+    if item.command not in SUPPORTED_COMMANDS:
+        return MAV_MISSION_UNSUPPORTED
+    if item.command in NAV_COMMANDS and item.command != MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        if item.frame not in POSITION_FRAMES:
+            return MAV_MISSION_UNSUPPORTED_FRAME
+        if item.command != MAV_CMD_NAV_TAKEOFF or (item.lat_deg, item.lon_deg) != (0.0, 0.0):
+            if not (math.isfinite(item.lat_deg) and -90.0 <= item.lat_deg <= 90.0):
+                return MAV_MISSION_INVALID_PARAM5_X
+            if not (math.isfinite(item.lon_deg) and -180.0 <= item.lon_deg <= 180.0):
+                return MAV_MISSION_INVALID_PARAM6_Y
+        if not math.isfinite(item.alt_m):
+            return MAV_MISSION_INVALID_PARAM7
+    return MAV_MISSION_ACCEPTED
+
+
+def home_item(origin: GeoOrigin) -> MissionItem:
+    return MissionItem(
+        seq=0,
+        command=MAV_CMD_NAV_WAYPOINT,
+        frame=MAV_FRAME_GLOBAL,
+        lat_deg=origin.lat_deg,
+        lon_deg=origin.lon_deg,
+        alt_m=origin.alt_amsl_m,
+    )
+
+
+def scenario_mission_items(scenario: Scenario, flavour: Flavour) -> list[MissionItem]:
+    """The scenario mission as stored items: (ardupilot) home first, then for every mission
+    point an optional DO_CHANGE_SPEED (when it sets ``speed_mps``) and a NAV_WAYPOINT in
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT."""
+    items: list[MissionItem] = [home_item(scenario.origin)] if flavour == "ardupilot" else []
+    for p in scenario.mission:
+        if p.speed_mps is not None:
+            items.append(
+                MissionItem(
+                    seq=len(items), command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION,
+                    param1=0.0, param2=p.speed_mps, param3=-1.0,
+                )
+            )
+        lat, lon, _ = local_to_geodetic(scenario.origin, p.north_m, p.east_m, p.alt_m)
+        items.append(
+            MissionItem(seq=len(items), frame=MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, lat_deg=lat, lon_deg=lon, alt_m=p.alt_m)
+        )
+    return items
+
+
+class MissionStore:
+    """Stored mission (wire numbering) plus the current index; see the module doc for the
+    flavour semantics. ``revision`` increments on every change so that navigation can notice."""
+
+    def __init__(self, origin: GeoOrigin, flavour: Flavour = "ardupilot", items: list[MissionItem] | None = None) -> None:
+        if flavour not in FLAVOURS:
+            raise ValueError(f"flavour must be one of {FLAVOURS}, got {flavour!r}")
+        self.origin = origin
+        self.flavour: Flavour = flavour
+        self._home = home_item(origin)
+        self._items: list[MissionItem] = [self._home] if flavour == "ardupilot" else []
+        self.current_seq = self.first_seq
+        self.revision = 0
+        self.uploads = 0
+        if items:
+            self._replace(items)
+            self.current_seq = self.first_seq
+
+    # ---- queries
+
+    @property
+    def first_seq(self) -> int:
+        """Seq of the first real (flyable) item: 1 with ArduPilot (0 is home), 0 with PX4."""
+        return 1 if self.flavour == "ardupilot" else 0
+
+    @property
+    def count(self) -> int:
+        """Number of items on the wire (MISSION_COUNT), home included for ArduPilot."""
+        return len(self._items)
+
+    @property
+    def total(self) -> int:
+        """MISSION_CURRENT.total: ArduPilot excludes home, PX4 counts every item."""
+        return len(self._items) - self.first_seq
+
+    @property
+    def has_mission(self) -> bool:
+        return len(self._items) > self.first_seq
+
+    def items(self) -> list[MissionItem]:
+        return list(self._items)
+
+    def item(self, seq: int) -> MissionItem | None:
+        return self._items[seq] if 0 <= seq < len(self._items) else None
+
+    # ---- changes
+
+    def _changed(self) -> None:
+        self.revision += 1
+
+    def _replace(self, items: list[MissionItem]) -> None:
+        new = [replace(it, seq=i, current=0) for i, it in enumerate(items)]
+        if self.flavour == "ardupilot":
+            new = [self._home] + new[1:] if new else [self._home]
+        self._items = new
+
+    def set_mission(self, items: list[MissionItem]) -> None:
+        """Replace the whole mission at once (a completed upload), applying the flavour's rule
+        for the current index. Items are renumbered by position. Counts as one upload."""
+        flagged = [i for i, it in enumerate(items) if it.current == 1]
+        self._replace(items)
+        if self.flavour == "px4":
+            if flagged:
+                self.current_seq = flagged[0]
+            else:
+                self.current_seq = max(0, min(self.current_seq, len(self._items) - 1))
+        # ArduPilot: the current index is left alone.
+        self.uploads += 1
+        self._changed()
+
+    def begin_upload(self, count: int) -> None:
+        """ArduPilot: MISSION_COUNT truncates the stored mission at once (never below home)."""
+        self._items = self._items[: max(1, min(count, len(self._items)))]
+        self._changed()
+
+    def write_item(self, item: MissionItem) -> None:
+        """ArduPilot: write one received item in place (seq <= count, checked by the caller)."""
+        if item.seq == 0 and self.flavour == "ardupilot":
+            return  # home stays where it is
+        it = replace(item, current=0)
+        if item.seq < len(self._items):
+            self._items[item.seq] = it
+        elif item.seq == len(self._items):
+            self._items.append(it)
+        else:
+            raise ValueError(f"item seq {item.seq} beyond the stored mission ({len(self._items)} items)")
+        self._changed()
+
+    def finish_upload(self) -> None:
+        self.uploads += 1
+        self._changed()
+
+    def clear(self) -> None:
+        """MISSION_CLEAR_ALL: remove every item (ArduPilot keeps home); current back to start."""
+        self._items = [self._home] if self.flavour == "ardupilot" else []
+        self.current_seq = self.first_seq
+        self._changed()
+
+    def set_current(self, seq: int) -> bool:
+        """Make ``seq`` current; False (unchanged) if it is not a valid item. ArduPilot maps
+        seq 0 (home) to 1, the first waypoint."""
+        if self.flavour == "ardupilot" and seq == 0:
+            seq = 1
+        if not (self.first_seq <= seq < len(self._items)):
+            return False
+        self.current_seq = seq
+        self._changed()
+        return True
+
+    def advance(self) -> None:
+        """Move to the next item (navigation sequencing); may run past the end."""
+        self.current_seq += 1
+        self._changed()
+
+    def local_position(self, item: MissionItem) -> tuple[float, float, float]:
+        """North, east and altitude above home (m) of a positional item, per its frame."""
+        from companion.geo import geodetic_to_local
+
+        north, east, _ = geodetic_to_local(self.origin, item.lat_deg, item.lon_deg, self.origin.alt_amsl_m)
+        alt = item.alt_m - self.origin.alt_amsl_m if item.frame in GLOBAL_FRAMES else item.alt_m
+        return north, east, alt
+
+    def final_mission(self) -> list[dict[str, float | int]]:
+        """Summary form: ``{seq, command, lat_deg, lon_deg, alt_m}`` per stored item."""
+        return [
+            {"seq": it.seq, "command": it.command, "lat_deg": round(it.lat_deg, 8), "lon_deg": round(it.lon_deg, 8),
+             "alt_m": round(it.alt_m, 3)}
+            for it in self._items
+        ]

@@ -1,0 +1,386 @@
+"""The whole simulated vehicle, pure: dynamics + guidance + mission + traffic + truth.
+
+:class:`VehicleSim` is what both harnesses drive: the MAVLink endpoint (``sim-vehicle``) and the
+companion's in-process fast-time simulator. It has no sockets and no clock: ``step(dt_s)``
+advances sim time in fixed 50 Hz integration steps.
+
+Navigation by mode:
+
+- ``AUTO``: fly the stored mission from the current item. DO_CHANGE_SPEED executes at once
+  and sequencing moves on; NAV_TAKEOFF counts as reached at once (the vehicle starts airborne;
+  its altitude becomes the target altitude); NAV_WAYPOINT is flown as a leg from the previous
+  waypoint (or from where the vehicle was when the item was made current) with cross-track
+  feedback; NAV_LOITER_UNLIM loiters there for ever; NAV_RETURN_TO_LAUNCH loiters over home.
+  After the last item the mission is complete and the vehicle loiters about the last waypoint
+  (still in AUTO, MISSION_CURRENT state COMPLETE).
+- ``LOITER`` (PX4: HOLD): loiter about the position where the mode was entered.
+- ``GUIDED``: loiter where entered until :meth:`guided_goto` gives a target; fly there, loiter.
+- ``RTL``: fly to home at the current altitude and loiter over it.
+
+What an upload does to the target being flown (the flavour rules, see ``mission_store``):
+ArduPilot fixed wing (Plane) keeps flying the item it had loaded until it reaches it, then
+continues with the *stored* mission at the next index; ArduPilot multirotor (Copter) restarts
+the current item if its content changed; PX4 reloads the (possibly newly flagged) current item.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from companion.geo import GeoOrigin
+from companion.model import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MissionItem,
+    OwnState,
+    TrafficReport,
+)
+from sim_vehicle import dynamics, guidance
+from sim_vehicle.dynamics import VehicleParams, VehicleState
+from sim_vehicle.guidance import Leg
+from sim_vehicle.mission_store import Flavour, MissionStore, scenario_mission_items
+from sim_vehicle.scenario import Scenario
+from sim_vehicle.traffic import TrafficModel
+from sim_vehicle.truth import TruthRecorder
+
+DT_S = 0.02  # fixed integration step: 50 Hz of sim time
+MODES: tuple[str, ...] = ("AUTO", "GUIDED", "LOITER", "RTL")
+
+# MISSION_STATE (MAVLink common.xml)
+MISSION_STATE_NO_MISSION = 1
+MISSION_STATE_NOT_STARTED = 2
+MISSION_STATE_ACTIVE = 3
+MISSION_STATE_PAUSED = 4
+MISSION_STATE_COMPLETE = 5
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimEvent:
+    """Something notable for the wire: ``reached`` (a mission item, ``seq``) or ``text``
+    (a STATUSTEXT with a MAV_SEVERITY ``severity``)."""
+
+    t_s: float
+    kind: Literal["reached", "text"]
+    seq: int = -1
+    text: str = ""
+    severity: int = 6  # MAV_SEVERITY_INFO
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Nav:
+    """The target being flown: a leg to a waypoint or a loiter about a point."""
+
+    kind: Literal["leg", "loiter"]
+    seq: int | None  # the mission item, None outside a mission
+    item: MissionItem | None  # the loaded copy of that item
+    leg: Leg | None = None
+    north_m: float = 0.0
+    east_m: float = 0.0
+    alt_m: float = 0.0
+    acceptance_radius_m: float = 0.0
+    final: bool = False  # last positional item: a multirotor stops there
+
+
+class VehicleSim:
+    """Pure simulated vehicle; see the module doc. ``flavour`` is ``ardupilot`` or ``px4``."""
+
+    def __init__(self, scenario: Scenario, flavour: Flavour = "ardupilot", *, keep_truth_rows: bool = True) -> None:
+        self.scenario = scenario
+        self.flavour: Flavour = flavour
+        self.origin: GeoOrigin = scenario.origin
+        self.params = VehicleParams.from_spec(scenario.vehicle)
+        s = scenario.vehicle.start
+        speed0 = s.speed_mps if s.speed_mps is not None else scenario.vehicle.cruise_speed_mps
+        self.state = VehicleState(
+            t_s=0.0, north_m=s.north_m, east_m=s.east_m, alt_m=s.alt_m,
+            heading_rad=math.radians(s.heading_deg) % (2 * math.pi), speed_mps=speed0,
+        )
+        self.traffic = TrafficModel(scenario)
+        self.truth = TruthRecorder(scenario, keep_rows=keep_truth_rows)
+        self.store = MissionStore(scenario.origin, flavour, scenario_mission_items(scenario, flavour))
+        self.mode = "AUTO"
+        self.armed = True
+        self.speed_target_mps = scenario.vehicle.cruise_speed_mps
+        self.completed = False
+        self.completed_t_s: float | None = None
+        self._events: list[SimEvent] = []
+        self._reports_t_s = -1e-9  # reports due in (t_prev, t]; the first batch includes t = 0
+        self._acc_s = 0.0
+        self._nav: _Nav = self._loiter_here(None)
+        self._load_current(leg_from=None)
+        self._record_truth()
+
+    # ------------------------------------------------------------------ time
+
+    @property
+    def t_s(self) -> float:
+        return self.state.t_s
+
+    def step(self, dt_s: float) -> None:
+        """Advance sim time by ``dt_s`` in fixed :data:`DT_S` steps (a remainder carries over)."""
+        if dt_s < 0:
+            raise ValueError(f"dt_s must be >= 0, got {dt_s}")
+        self._acc_s += dt_s
+        while self._acc_s >= DT_S - 1e-9:
+            self._acc_s -= DT_S
+            self._substep()
+
+    def _substep(self) -> None:
+        cmd = self._command()
+        self.state = dynamics.step(self.state, cmd, self.params, DT_S)
+        self._sequence()
+        self._record_truth()
+
+    def _record_truth(self) -> None:
+        ids, pos, _ = self.traffic.truth(self.state.t_s)
+        self.truth.record(self.state, self.store.current_seq, ids, pos)
+
+    def finished(self, linger_s: float) -> bool:
+        """True once the scenario's duration has passed, or ``linger_s`` after completion."""
+        if self.state.t_s >= self.scenario.duration_s - 1e-9:
+            return True
+        return self.completed_t_s is not None and self.completed and self.state.t_s >= self.completed_t_s + linger_s
+
+    # ------------------------------------------------------------------ state out
+
+    def own_state(self) -> OwnState:
+        s = self.state
+        return OwnState(
+            t_s=s.t_s, north_m=s.north_m, east_m=s.east_m, alt_m=s.alt_m,
+            v_north_mps=s.v_north_mps, v_east_mps=s.v_east_mps, v_up_mps=s.climb_mps,
+        )
+
+    def reports_due(self) -> list[TrafficReport]:
+        """Traffic reports that fell due since the previous call (time order)."""
+        t = self.state.t_s
+        own = np.array([self.state.north_m, self.state.east_m, -self.state.alt_m])
+        reps = self.traffic.reports(self._reports_t_s, t, own)
+        self._reports_t_s = t
+        return reps
+
+    def pop_events(self) -> list[SimEvent]:
+        ev, self._events = self._events, []
+        return ev
+
+    def _event(self, kind: Literal["reached", "text"], *, seq: int = -1, text: str = "", severity: int = 6) -> None:
+        self._events.append(SimEvent(t_s=self.state.t_s, kind=kind, seq=seq, text=text, severity=severity))
+
+    @property
+    def mission_state(self) -> int:
+        if not self.store.has_mission:
+            return MISSION_STATE_NO_MISSION
+        if self.completed:
+            return MISSION_STATE_COMPLETE
+        return MISSION_STATE_ACTIVE if self.mode == "AUTO" else MISSION_STATE_PAUSED
+
+    @property
+    def target_seq(self) -> int | None:
+        """The mission item actually being flown (it can differ from ``current_seq`` after an
+        ArduPilot fixed-wing upload)."""
+        return self._nav.seq
+
+    def summary(self) -> dict[str, Any]:
+        return self.truth.summary(
+            completed=self.completed, mission_uploads=self.store.uploads, final_mission=self.store.final_mission()
+        )
+
+    # ------------------------------------------------------------------ mission API
+
+    @property
+    def current_seq(self) -> int:
+        return self.store.current_seq
+
+    def mission_items(self) -> list[MissionItem]:
+        return self.store.items()
+
+    def set_mission(self, items: list[MissionItem]) -> None:
+        """Replace the stored mission at once (a completed atomic upload; also the fast-time
+        simulator's entry point). Items in wire numbering (ArduPilot: item 0 is home)."""
+        self.store.set_mission(items)
+        self._after_mission_change(reason="Flight plan received")
+
+    def begin_upload(self, count: int) -> None:
+        """ArduPilot streaming upload: truncate now (non-atomic)."""
+        self.store.begin_upload(count)
+        self._after_mission_change(reason=None)
+
+    def write_item(self, item: MissionItem) -> None:
+        self.store.write_item(item)
+        self._after_mission_change(reason=None)
+
+    def finish_upload(self) -> None:
+        self.store.finish_upload()
+        self._after_mission_change(reason="Flight plan received")
+
+    def clear_mission(self) -> None:
+        self.store.clear()
+        self.completed = False
+        self.completed_t_s = None
+        if self.mode == "AUTO":
+            self._load_current(leg_from=None)
+        self._event("text", text="Mission cleared")
+
+    def set_current(self, seq: int) -> bool:
+        """Make ``seq`` current and fly to it from here (AUTO). False if ``seq`` is invalid."""
+        if not self.store.set_current(seq):
+            return False
+        self.completed = False
+        self.completed_t_s = None
+        if self.mode == "AUTO":
+            self._load_current(leg_from=None)
+        return True
+
+    def _after_mission_change(self, reason: str | None) -> None:
+        if reason:
+            self._event("text", text=reason)
+        if self.mode != "AUTO" or self.completed and self.flavour == "ardupilot":
+            return
+        nav_item = self._nav.item
+        cur = self.store.item(self.store.current_seq)
+        if self.flavour == "px4" or self.params.multirotor:
+            if self.completed or self._nav.seq != self.store.current_seq or cur is None or nav_item is None or not cur.same_content(nav_item):
+                self.completed = False
+                self.completed_t_s = None
+                self._load_current(leg_from=None)
+        # ArduPilot fixed wing: keep flying the loaded copy (Plane finishes the current item).
+
+    # ------------------------------------------------------------------ modes
+
+    def set_mode(self, mode: str) -> bool:
+        """Switch flight mode (one of :data:`MODES`); False if unknown."""
+        if mode not in MODES:
+            return False
+        if mode == self.mode:
+            return True
+        self.mode = mode
+        if mode == "AUTO":
+            self._load_current(leg_from=None)
+        elif mode in ("LOITER", "GUIDED"):
+            self._nav = self._loiter_here(None)
+        elif mode == "RTL":
+            self._nav = _Nav(kind="loiter", seq=None, item=None, north_m=0.0, east_m=0.0, alt_m=self.state.alt_m)
+        self._event("text", text=f"Mode {mode}")
+        return True
+
+    def guided_goto(self, north_m: float, east_m: float, alt_m: float) -> None:
+        """Fly to a point (GUIDED; switches to it), then loiter there."""
+        if self.mode != "GUIDED":
+            self.mode = "GUIDED"
+            self._event("text", text="Mode GUIDED")
+        s = self.state
+        leg = Leg(from_north_m=s.north_m, from_east_m=s.east_m, to_north_m=north_m, to_east_m=east_m,
+                  alt_m=alt_m, speed_mps=self.speed_target_mps)
+        self._nav = _Nav(kind="leg", seq=None, item=None, leg=leg, north_m=north_m, east_m=east_m, alt_m=alt_m,
+                         acceptance_radius_m=self.params.acceptance_radius_m, final=True)
+
+    def set_speed(self, speed_mps: float) -> None:
+        p = self.params
+        self.speed_target_mps = min(max(speed_mps, p.min_speed_mps), p.max_speed_mps)
+        if self._nav.leg is not None:
+            from dataclasses import replace
+
+            self._nav = replace(self._nav, leg=replace(self._nav.leg, speed_mps=self.speed_target_mps))
+
+    # ------------------------------------------------------------------ navigation
+
+    def _loiter_here(self, seq: int | None, item: MissionItem | None = None) -> _Nav:
+        s = self.state
+        return _Nav(kind="loiter", seq=seq, item=item, north_m=s.north_m, east_m=s.east_m, alt_m=s.alt_m)
+
+    def _load_current(self, leg_from: tuple[float, float] | None) -> None:
+        """Load the current item for AUTO, executing DO items and takeoff at once. ``leg_from``
+        is the leg start (the previous waypoint); None starts the leg where the vehicle is."""
+        store = self.store
+        while True:
+            seq = store.current_seq
+            item = store.item(seq)
+            if item is None or seq < store.first_seq:
+                self._complete(leg_from)
+                return
+            if item.command == MAV_CMD_DO_CHANGE_SPEED:
+                if item.param2 > 0:
+                    self.set_speed(item.param2)
+                self._next_or_complete(leg_from)
+                if self.completed:
+                    return
+                continue
+            if item.command == MAV_CMD_NAV_TAKEOFF:
+                self._event("reached", seq=seq)
+                self._next_or_complete(leg_from)
+                if self.completed:
+                    return
+                continue
+            if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                self._nav = _Nav(kind="loiter", seq=seq, item=item, north_m=0.0, east_m=0.0, alt_m=self.state.alt_m)
+                return
+            north, east, alt = store.local_position(item)
+            if item.command == MAV_CMD_NAV_LOITER_UNLIM:
+                self._nav = _Nav(kind="loiter", seq=seq, item=item, north_m=north, east_m=east, alt_m=alt)
+                return
+            start = leg_from if leg_from is not None else (self.state.north_m, self.state.east_m)
+            leg = Leg(from_north_m=start[0], from_east_m=start[1], to_north_m=north, to_east_m=east,
+                      alt_m=alt, speed_mps=self.speed_target_mps)
+            accept = item.param2 if item.param2 > 0 else self.params.acceptance_radius_m
+            self._nav = _Nav(kind="leg", seq=seq, item=item, leg=leg, north_m=north, east_m=east, alt_m=alt,
+                             acceptance_radius_m=accept, final=self._is_last_nav(seq))
+            return
+
+    def _is_last_nav(self, seq: int) -> bool:
+        for s in range(seq + 1, self.store.count):
+            it = self.store.item(s)
+            if it is not None and it.command != MAV_CMD_DO_CHANGE_SPEED:
+                return False
+        return True
+
+    def _next_or_complete(self, leg_from: tuple[float, float] | None) -> None:
+        if self.store.current_seq + 1 >= self.store.count:
+            self._complete(leg_from)
+        else:
+            self.store.advance()
+
+    def _complete(self, at: tuple[float, float] | None) -> None:
+        store = self.store
+        if store.has_mission:
+            store.current_seq = min(max(store.current_seq, store.first_seq), store.count - 1)
+            if not self.completed:
+                self.completed = True
+                self.completed_t_s = self.state.t_s
+                self._event("text", text="Mission complete")
+        s = self.state
+        n, e = at if at is not None else (s.north_m, s.east_m)
+        alt = self._nav.alt_m if self._nav.kind == "leg" else s.alt_m
+        self._nav = _Nav(kind="loiter", seq=None, item=None, north_m=n, east_m=e, alt_m=alt)
+
+    def _command(self) -> dynamics.ControlCommand:
+        nav = self._nav
+        if nav.kind == "leg" and nav.leg is not None:
+            return guidance.follow_leg(self.state, nav.leg, self.params, stop_at_end=nav.final)
+        return guidance.hold_position(
+            self.state, north_m=nav.north_m, east_m=nav.east_m, alt_m=nav.alt_m,
+            speed_mps=self.speed_target_mps, radius_m=self.params.loiter_radius_m, params=self.params,
+        )
+
+    def _sequence(self) -> None:
+        nav = self._nav
+        if nav.kind != "leg" or nav.leg is None:
+            return
+        if not guidance.leg_reached(self.state, nav.leg, nav.acceptance_radius_m):
+            return
+        here = (nav.north_m, nav.east_m)
+        if nav.seq is None:  # a guided target
+            self._nav = _Nav(kind="loiter", seq=None, item=None, north_m=nav.north_m, east_m=nav.east_m, alt_m=nav.alt_m)
+            self._event("text", text="Reached guided destination")
+            return
+        self._event("reached", seq=nav.seq)
+        # Continue with the *stored* mission after the item just flown (ArduPilot Plane may have
+        # been flying a stale copy; the stored list is what counts from here on).
+        self.store.current_seq = nav.seq
+        self._next_or_complete(here)
+        if not self.completed:
+            self._load_current(leg_from=here)
