@@ -247,14 +247,15 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
             if type(None) in args:
                 return None
             raise ConfigError(f"must be {_type_name(tp)}, got null", key=key)
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
+        arms = [a for a in args if a is not type(None)]
+        if len(arms) == 1:
+            # Optional[X]: X's own error is the precise one (it may name a nested key).
+            return _coerce(arms[0], value, key)
+        for a in arms:
             try:
                 return _coerce(a, value, key)
-            except ConfigError as exc:
-                errors.append(exc)
+            except ConfigError:
+                continue
         raise ConfigError(f"must be {_type_name(tp)}, got {value!r}", key=key)
     if origin is tuple:
         (elem, _ellipsis) = get_args(tp)

@@ -262,11 +262,15 @@ def _inverse_rate(
 
     Where there is no relative motion ``ninv = -inf`` and ``tq = 0``; with those the interval
     arithmetic yields "inside all the time" (``c < 0``) or NaN (outside) without a special case.
+    Non-finite inputs leave a non-finite ``tq`` (callers check it once).
     """
     ninv = np.divide(-1.0, v2, out=w.f())
     tq = np.multiply(rv, ninv, out=w.f())
-    still = np.less_equal(v2, _V2_MIN, out=w.b())
-    if still.any():
+    # One reduction is the cheap common-case test: tq is all finite unless some |V|^2 is 0
+    # (then -1/|V|^2 = -inf and tq = NaN) or an input is not finite.
+    if not np.isfinite(np.add.reduce(tq)):
+        still = np.less_equal(v2, _V2_MIN)
+        still |= np.isinf(ninv)
         tq[still] = 0.0
         ninv[still] = -_INF
     return ninv, tq
@@ -361,8 +365,10 @@ def _intervals(
         tc = np.multiply(rz, ninv_z, out=w.f())
         hw = np.abs(ninv_z, out=ninv_z)
         hw *= b
-        still = np.less_equal(np.abs(vz, out=abs_z), _VZ_MIN, out=w.b())
-        if still.any():
+        # tc is all finite unless some v_z is 0 (tc = rz * -inf): one reduction tests that.
+        if not np.isfinite(np.add.reduce(tc)):
+            still = np.less_equal(np.abs(vz), _VZ_MIN)
+            still |= ~np.isfinite(tc)
             tc[still] = 0.0
             hw[still] = np.where(in_slab[still], _INF, np.nan)
         z1 = np.subtract(tc, hw, out=abs_z)
@@ -426,7 +432,7 @@ def entry_exit_times(
     flags = np.empty((2, m), dtype=bool)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         g = _gram(w, r, vv, _needs_horizontal(volume, inf_))
-        if not np.isfinite(np.add.reduce(g.r2) + np.add.reduce(g.v2)):
+        if not np.isfinite(np.add.reduce(g.r2) + np.add.reduce(g.tq)):
             _raise_non_finite({"rel_pos_ned": p, "rel_vel_ned": v})
         _intervals(w, r, vv, g, volume, tm, inf_, out[0], out[1], flags[0], flags[1])
     return out[0].reshape(shape), out[1].reshape(shape)
@@ -488,7 +494,9 @@ def _cpa(
 ) -> tuple[Cpa, _Gram]:
     """Eqs 3-6 on ``(3, n)`` relative arrays into rows of ``out``; returns the Gram terms too."""
     g = _gram(w, r, v, horizontal)
-    if not np.isfinite(np.add.reduce(g.r2) + np.add.reduce(g.v2)):
+    # After _inverse_rate, tq is finite unless an input is (zero motion was patched), and r2
+    # catches positions too large to square: one cheap test for the common case.
+    if not np.isfinite(np.add.reduce(g.r2) + np.add.reduce(g.tq)):
         _raise_non_finite({"pos_ned": pos, "vel_ned": vel})
     t = np.maximum(g.tq, 0.0, out=out[_TCPA])
     miss = np.multiply(v, t, out=out[_MISS : _MISS + 3])

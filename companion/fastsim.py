@@ -46,16 +46,9 @@ from typing import Any
 
 import numpy as np
 
+from companion.avoidance import AvoidanceCore, MissionChange
 from companion.config import CompanionConfig
-from companion.mission import (
-    SplicedMission,
-    restore_mission,
-    route_context,
-    splice_avoidance,
-)
-from companion.model import MissionItem, ThreatLevel, Waypoint
-from companion.planner import Decision, Planner, make_planner
-from companion.tracking import Tracker
+from companion.planner import Decision, Planner
 
 DEFAULT_TRANSFER_DELAY_S = 0.3
 
@@ -114,20 +107,8 @@ def _distance_to_polyline(p: tuple[float, float], poly: np.ndarray) -> float:
     return float(np.min(np.hypot(*(np.asarray(p) - closest).T)))
 
 
-def _wp_dict(wp: Waypoint) -> dict[str, Any]:
-    d = {"north_m": round(wp.north_m, 2), "east_m": round(wp.east_m, 2), "alt_m": round(wp.alt_m, 2)}
-    if wp.speed_mps is not None:
-        d["speed_mps"] = round(wp.speed_mps, 2)
-    return d
-
-
-def _f(x: float) -> float | None:
-    """JSON-safe float (inf/nan -> None)."""
-    return round(float(x), 3) if math.isfinite(x) else None
-
-
 class _Loop:
-    """State of one closed-loop run (kept in one object so that the loop body stays readable)."""
+    """State of one closed-loop run: the sim, the shared decision core, and the pending change."""
 
     def __init__(self, scenario: Any, cfg: CompanionConfig, strategy: str | None, *, flavour: str,
                  transfer_delay_s: float, record_truth: bool, planner: Planner | None) -> None:
@@ -135,121 +116,50 @@ class _Loop:
 
         self.scenario = scenario
         self.cfg = effective_config(cfg, scenario)
-        self.strategy = strategy if strategy is not None else cfg.planner.strategy
         self.flavour = flavour
         self.delay = transfer_delay_s
         self.sim = VehicleSim(scenario, flavour=flavour, keep_truth_rows=record_truth)
-        self.planner = planner if planner is not None else make_planner(self.cfg, self.strategy)
+        self.core = AvoidanceCore(self.cfg, home=scenario.origin, flavour=flavour,
+                                  strategy=strategy, planner=planner)
+        self.strategy = self.core.strategy
         if planner is not None and strategy is None:
             self.strategy = type(planner).__name__
-        self.tracker = Tracker(self.cfg.tracking)
-        self.home = scenario.origin
-        self.operator_items: list[MissionItem] = list(self.sim.mission_items())
-        self.active: SplicedMission | None = None  # the avoidance the vehicle is flying
-        self.pending: tuple[float, str, Any] | None = None  # (apply at t_s, kind, payload)
+        self.core.set_operator_mission(self.sim.mission_items())
+        self.pending: tuple[float, MissionChange] | None = None  # (apply at t_s, change)
         self.events: list[dict[str, Any]] = []
         self.decisions: list[tuple[float, Decision]] = []
-        self.levels: dict[tuple[bool, int], ThreatLevel] = {}
-        self.overall = ThreatLevel.NONE
         self.poly = _route_polyline(scenario)
         self.max_dev = 0.0
-        self.avoidances = 0
 
     # ------------------------------------------------------------------ mission state
-    def operator_current(self) -> int | None:
-        """The operator seq the route context starts at (None: nothing left to fly).
-
-        While an avoidance is active this is the operator's current seq *at the splice*: the
-        planner's ``plan.rejoin_index`` indexes the route it was given then, so the route must
-        not shift under an active plan (the planner projects the ownship onto it itself)."""
-        if self.active is not None:
-            return self.active.operator_current_seq
-        cur = int(self.sim.current_seq)
-        return cur if cur < len(self.operator_items) else None
-
     def apply_pending(self, now: float) -> None:
+        """Apply the pending change as an autopilot would see it after a mission transfer."""
         if self.pending is None or self.pending[0] > now + 1e-9:
             return
-        t_apply, kind, payload = self.pending
+        t_apply, change = self.pending
         self.pending = None
-        if kind == "upload":
-            spliced: SplicedMission = payload
-            self.sim.set_mission(list(spliced.items))
-            self.sim.set_current(spliced.current_seq)
-            self.active = spliced
-            self.events.append({"t_s": _f(t_apply), "type": "upload", "items": len(spliced.items),
-                                "current_seq": spliced.current_seq,
-                                "waypoints": [_wp_dict(w) for w in spliced.waypoints]})
-        else:
-            items, cur, speed = payload
-            self.sim.set_mission(items)
-            self.sim.set_current(cur)
-            if speed is not None:
-                # The operator's mission has no speed item at the resume point: command the
-                # speed in force there (a MAV_CMD_DO_CHANGE_SPEED on the wire).
-                self.sim.set_speed(speed)
-            self.active = None
-            self.events.append({"t_s": _f(t_apply), "type": "restore", "items": len(items), "current_seq": cur})
+        self.sim.set_mission(list(change.items))
+        self.sim.set_current(change.current_seq)
+        if change.speed_mps is not None:
+            # The operator's mission has no speed item at the resume point: command the
+            # speed in force there (a MAV_CMD_DO_CHANGE_SPEED on the wire).
+            self.sim.set_speed(change.speed_mps)
+        self.events.append(self.core.applied(change, t_apply))
 
     # ------------------------------------------------------------------ one cycle
     def cycle(self, now: float) -> None:
         own = self.sim.own_state()
         for rep in self.sim.reports_due():
-            self.tracker.update(rep, now, own)
-        tracks = self.tracker.predict(now)
-        op_cur = self.operator_current()
-        if op_cur is None:
-            return
-        try:
-            route = route_context(self.operator_items, op_cur, own, self.home, flavour=self.flavour)
-        except ValueError:
-            return
-        if not route.waypoints:
-            return
-        decision = self.planner.decide(now=now, own=own, tracks=tracks, route=route)
-        self.note_threats(now, decision)
-        if decision.action != "none":
-            self.decisions.append((now, decision))
-        if decision.action == "avoid" and decision.plan is not None:
-            plan = decision.plan
-            spliced = splice_avoidance(self.operator_items, op_cur, plan, self.home, self.flavour,
-                                       cruise_speed_mps=self.cfg.vehicle.cruise_speed_mps)
-            self.avoidances += 1
-            self.events.append({
-                "t_s": _f(now), "type": "manoeuvre", "track_id": plan.threat_ids[0] if plan.threat_ids else None,
-                "track_ids": list(plan.threat_ids), "t_cpa_s": _f(plan.t_cpa_s), "d_cpa_m": _f(plan.d_cpa_m),
-                "manoeuvre": plan.manoeuvre.value, "waypoints": [_wp_dict(w) for w in plan.waypoints],
-                "rejoin_index": plan.rejoin_index,
-                "distance_to_first_m": _f(plan.distance_to_first_m), "time_to_first_s": _f(plan.time_to_first_s),
-                "rate_of_turn_rad_s": _f(plan.rate_of_turn_rad_s), "manoeuvre_time_s": _f(plan.manoeuvre_time_s),
-                "predicted_min_separation_m": _f(plan.predicted_min_separation_m), "feasible": plan.feasible,
-                "level": decision.level.name.lower(),
-            })
-            self.pending = (now + self.delay, "upload", spliced)
-        elif decision.action == "restore" and self.active is not None:
-            reached = int(self.sim.current_seq) - 1
-            items, cur = restore_mission(self.operator_items, self.active, reached)
-            speed = self.active.restore_speed_mps
-            self.pending = (now + self.delay, "restore", (items, cur, speed))
-        elif decision.action == "restore" and self.pending is not None and self.pending[1] == "upload":
-            self.pending = None  # the avoidance never took effect: nothing to hand back
-
-    def note_threats(self, now: float, decision: Decision) -> None:
-        seen: dict[tuple[bool, int], ThreatLevel] = {}
-        for th in decision.threats:
-            key = (th.is_radar, th.track_id)
-            seen[key] = th.level
-            if th.level > self.levels.get(key, ThreatLevel.NONE):
-                self.events.append({
-                    "t_s": _f(now), "type": "threat", "track_id": th.track_id, "is_radar": th.is_radar,
-                    "level": th.level.name.lower(), "t_cpa_s": _f(th.t_cpa_s), "d_cpa_m": _f(th.d_cpa_m),
-                    "horizontal_cpa_m": _f(th.horizontal_cpa_m), "vertical_cpa_m": _f(th.vertical_cpa_m),
-                    "t_entry_s": _f(th.t_entry_s),
-                })
-        self.levels = seen
-        if decision.level == ThreatLevel.NONE and self.overall != ThreatLevel.NONE:
-            self.events.append({"t_s": _f(now), "type": "clear"})
-        self.overall = decision.level
+            self.core.on_report(rep, now, own)
+        result = self.core.cycle(now, own, int(self.sim.current_seq))
+        self.events.extend(result.events)
+        if result.decision is not None and result.decision.action != "none":
+            self.decisions.append((now, result.decision))
+        if result.change is not None:
+            # A newer decision replaces a transfer still pending (the service aborts a stale one).
+            self.pending = (now + self.delay, result.change)
+        elif self.pending is not None and self.core.wanted is None:
+            self.pending = None  # the core dropped an avoidance that never took effect
 
     # ------------------------------------------------------------------ run
     def run(self) -> FastSimResult:
@@ -276,8 +186,8 @@ class _Loop:
         summary["strategy"] = self.strategy
         summary["safety_radius_m"] = self.cfg.safety.radius_m
         summary["max_path_deviation_m"] = round(self.max_dev, 3)
-        summary["avoidances"] = self.avoidances
-        summary["tracker"] = dict(self.tracker.counters)
+        summary["avoidances"] = self.core.avoidances
+        summary["tracker"] = dict(self.core.tracker.counters)
         return FastSimResult(summary=summary, truth_rows=list(self.sim.truth.rows),
                              events=self.events, decisions=self.decisions)
 

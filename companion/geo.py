@@ -7,9 +7,15 @@ minus the altitude difference, so a point at the reference altitude has ``down =
 its distance. That is deliberate: separation standards are stated in altitude, not in height
 above a tangent plane (which would put a level intruder 10 km away 7.8 m "below" us).
 
-Error of the approximation (measured in ``tests/test_geo.py`` against the exact ECEF/ENU
-transform): below 1 m horizontally at 10 km from the reference at mid latitudes; see
-``HORIZONTAL_ERROR_BOUND_AT_10KM_M``.
+Error of the approximation (measured in ``tests/test_geo.py`` against the exact WGS-84
+ECEF -> ENU transform, 8 directions): the horizontal position of a point 10 km from the
+reference is off by about ``8.8 m * |tan(lat)|`` (0.006 m at the equator, 9.4 m at 47 deg, 24 m
+at 70 deg; it grows with the square of the range: 0.24 m at 1 km and 70 deg). The bound
+``HORIZONTAL_ERROR_BOUND_AT_10KM_M`` covers |lat| <= 70 deg. What separation depends on, the
+geometry between two nearby objects mapped by the same projection, is distorted far less: a
+150 m separation 10 km from the reference is misjudged by at most 0.43 % (0.64 m) at 70 deg
+and 0.17 % at 47 deg; see ``SEPARATION_ERROR_FRACTION_AT_10KM``. Use a reference point near
+the operating area.
 
 All functions are pure and vectorised: inputs broadcast, so scalars, ``(n,)`` columns or
 ``(n, 3)`` arrays all work.
@@ -26,8 +32,12 @@ WGS84_A_M = 6378137.0
 WGS84_F = 1.0 / 298.257223563
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
 
-#: Documented, tested bound on the horizontal error of the flat-Earth model at 10 km range.
-HORIZONTAL_ERROR_BOUND_AT_10KM_M = 1.0
+#: Documented, tested bound on the horizontal error of the flat-Earth model at 10 km range,
+#: for reference latitudes |lat| <= 70 deg (measured maximum 24.0 m, at 70 deg).
+HORIZONTAL_ERROR_BOUND_AT_10KM_M = 25.0
+#: Tested bound on the relative error of a short separation 10 km from the reference,
+#: |lat| <= 70 deg (measured maximum 0.43 %).
+SEPARATION_ERROR_FRACTION_AT_10KM = 0.005
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -3,12 +3,8 @@
 M = {left, right, up, down, faster, slower, none} (:class:`companion.model.Manoeuvre`).
 
 The paper lists the rules without an order or thresholds; this module fixes both (first match
-wins) and states each interpretation:
+wins, in the order c, b, f, e, a, d) and states each interpretation:
 
-f) **Vertical separation minimum -> change altitude.** The loss of separation at the closest
-   point of approach (CPA) is mainly vertical: the normalised vertical miss
-   ``|miss_up| / vertical_extent`` exceeds the normalised horizontal miss ``|miss_h| / RS``
-   (the intruder passes above or below us). Climb or descend away from it.
 c) **Intruder crossing altitude -> climb up/down.** The intruder is climbing or descending
    (``|v_up| > LEVEL_RATE_MPS``) and its altitude relative to ours changes sign between now and
    the CPA. Move vertically opposite to its vertical velocity (a climbing intruder ends above
@@ -16,6 +12,10 @@ c) **Intruder crossing altitude -> climb up/down.** The intruder is climbing or 
 b) **Intruder climb/descent -> reduce speed, or host descent/climb.** Climbing/descending but not
    crossing our level: slow down (the paper's first option) when our speed can be reduced,
    otherwise climb/descend away from the intruder's altitude at the CPA.
+f) **Vertical separation minimum -> change altitude.** (Level intruders.) The loss of
+   separation at the closest point of approach (CPA) is mainly vertical: the normalised
+   vertical miss ``|miss_up| / vertical_extent`` exceeds the normalised horizontal miss
+   ``|miss_h| / RS`` (it passes above or below us). Climb or descend away from it.
 e) **Faster aircraft or head-on -> change direction.** Head-on: the horizontal courses differ by
    more than ``HEAD_ON_DEG``; faster: the intruder's ground speed exceeds ours by
    ``FASTER_FACTOR``. Turn left/right (side rule below).
@@ -147,9 +147,12 @@ def horizontal_side(enc: Encounter, *, crossing: bool) -> Manoeuvre:
 
 
 def _vertical_room(lim: Limits, up: bool, enc: Encounter) -> bool:
-    """Is there room for the altitude change eq 10 would ask for, in this sense?"""
-    need = max(lim.vertical_extent_m - abs(float(-enc.miss_ned[2])), 0.0) + abs(float(enc.miss_ned[2]))
-    need = max(need, 1.0)
+    """Is there room for the altitude change eq 10 would ask for, in this sense? Moving away
+    from the intruder's altitude at the CPA needs ``extent - |miss_up|``, towards it (crossing)
+    ``extent + |miss_up|``."""
+    miss_up = float(-enc.miss_ned[2])
+    away = (up and miss_up <= 0.0) or (not up and miss_up >= 0.0)
+    need = max(lim.vertical_extent_m - abs(miss_up), 1.0) if away else lim.vertical_extent_m + abs(miss_up)
     if up:
         return lim.own_alt_m + need <= lim.max_alt_m
     return lim.own_alt_m - need >= lim.min_alt_m
@@ -177,7 +180,7 @@ def _speed_resolves(enc: Encounter, speed_mps: float, radius_m: float) -> bool:
 
 
 def choose_manoeuvre(enc: Encounter, lim: Limits) -> RuleDecision:
-    """Apply rules f, c, b, e, a, d (first match wins) to one threat."""
+    """Apply rules c, b, f, e, a, d (first match wins) to one threat."""
     miss = enc.miss_ned
     miss_up = -float(miss[2])
     miss_h = math.hypot(miss[0], miss[1])
@@ -194,12 +197,6 @@ def choose_manoeuvre(enc: Encounter, lim: Limits) -> RuleDecision:
     def turn(rule: Rule, reason: str) -> RuleDecision:
         return RuleDecision(rule=rule, manoeuvre=horizontal_side(enc, crossing=crossing), reason=reason)
 
-    # f) vertical separation minimum
-    if abs(miss_up) / lim.vertical_extent_m > miss_h / lim.radius_m:
-        m = _vertical(lim, enc, preferred_up=miss_up < 0)  # intruder below at CPA -> go up
-        if m is not None:
-            return RuleDecision(rule=Rule.F, manoeuvre=m, reason="vertical miss dominates: change altitude away")
-        return turn(Rule.F, "vertical miss dominates but no altitude room: change direction")
     if not level:
         crosses = rel_up_now * miss_up <= 0.0
         if crosses:  # c) intruder crossing our altitude
@@ -214,6 +211,12 @@ def choose_manoeuvre(enc: Encounter, lim: Limits) -> RuleDecision:
         if m is not None:
             return RuleDecision(rule=Rule.B, manoeuvre=m, reason="intruder climbing/descending, at minimum speed: altitude away")
         return turn(Rule.B, "intruder climbing/descending, no speed or altitude room: change direction")
+    # f) vertical separation minimum
+    if abs(miss_up) / lim.vertical_extent_m > miss_h / lim.radius_m:
+        m = _vertical(lim, enc, preferred_up=miss_up < 0)  # intruder below at CPA -> go up
+        if m is not None:
+            return RuleDecision(rule=Rule.F, manoeuvre=m, reason="vertical miss dominates: change altitude away")
+        return turn(Rule.F, "vertical miss dominates but no altitude room: change direction")
     # e) faster aircraft or head-on
     if moving and (course_diff > HEAD_ON_DEG or int_gs > FASTER_FACTOR * own_gs):
         return turn(Rule.E, "head-on" if course_diff > HEAD_ON_DEG else "faster intruder")

@@ -131,12 +131,14 @@ class VelocitySpec:
 class TrafficSpec:
     """One intruder or obstacle, flying a straight line at constant velocity (the paper's
     assumption: intruders do not manoeuvre). ``position`` is where it is at ``appear_s``
-    (0 unless it pops up); ``velocity`` omitted makes it a stationary obstacle."""
+    (0 unless it pops up); ``velocity`` omitted (or zero) makes it a stationary obstacle."""
 
     id: int
     sensor: Literal["adsb", "radar"]
     position: PositionSpec
-    velocity: VelocitySpec | None = None
+    # Not Optional: the shared loader reports errors inside an Optional mapping only as "must be
+    # mapping or null"; a missing (or null) velocity is the zero vector, i.e. stationary.
+    velocity: VelocitySpec = field(default_factory=VelocitySpec)
     callsign: str = ""
     appear_s: float = 0.0
     disappear_s: float | None = None
@@ -159,7 +161,7 @@ class TrafficSpec:
     @property
     def stationary(self) -> bool:
         v = self.velocity
-        return v is None or (v.north_mps == 0 and v.east_mps == 0 and v.up_mps == 0)
+        return v.north_mps == 0 and v.east_mps == 0 and v.up_mps == 0
 
     @property
     def adsb_emitter_type(self) -> int:

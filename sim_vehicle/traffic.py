@@ -27,6 +27,7 @@ from companion.model import TrafficReport
 from sim_vehicle.scenario import Scenario, TrafficSpec
 
 _SENSOR_CODE = {"adsb": 0, "radar": 1}
+_EPS_S = 1e-6
 
 
 class TrafficModel:
@@ -42,8 +43,7 @@ class TrafficModel:
         ).reshape(n, 3)
         self._v = np.array(
             [
-                [t.velocity.north_mps, t.velocity.east_mps, -t.velocity.up_mps] if t.velocity else [0.0, 0.0, 0.0]
-                for t in self.specs
+                [t.velocity.north_mps, t.velocity.east_mps, -t.velocity.up_mps] for t in self.specs
             ],
             dtype=float,
         ).reshape(n, 3)
@@ -86,12 +86,12 @@ class TrafficModel:
         for i, spec in enumerate(self.specs):
             period = self._period[i]
             phase = self._phase[i]
-            k_first = math.floor((t_prev_s - phase) / period) + 1
-            k_last = math.floor((t_s - phase) / period + 1e-9)
+            # Due means t_prev < t_rep <= t, both compared with the same tolerance, so that
+            # accumulated float error in the caller's clock never reports one twice or skips it.
+            k_first = math.floor((t_prev_s + _EPS_S - phase) / period) + 1
+            k_last = math.floor((t_s + _EPS_S - phase) / period)
             for k in range(max(k_first, 0), k_last + 1):
                 t_rep = phase + k * period
-                if t_rep <= t_prev_s - 1e-9 or t_rep > t_s + 1e-9:
-                    continue
                 if not (self._appear[i] <= t_rep < self._disappear[i]):
                     continue
                 pos = self._p0[i] + self._v[i] * (t_rep - self._appear[i])

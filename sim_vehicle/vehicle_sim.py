@@ -110,7 +110,7 @@ class VehicleSim:
         self.completed = False
         self.completed_t_s: float | None = None
         self._events: list[SimEvent] = []
-        self._reports_t_s = -1e-9  # reports due in (t_prev, t]; the first batch includes t = 0
+        self._reports_t_s = -0.01  # reports due in (t_prev, t]; the first batch includes t = 0
         self._acc_s = 0.0
         self._nav: _Nav = self._loiter_here(None)
         self._load_current(leg_from=None)

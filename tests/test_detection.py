@@ -506,3 +506,29 @@ def test_vectorised_equals_one_by_one(n, seed, kind):
         ci = detect_conflicts(OWN_POS, OWN_VEL, pos[i : i + 1], vel[i : i + 1], vol, 60.0, inflate[i])
         assert ci.t_entry_s[0] == c.t_entry_s[i] and ci.t_exit_s[0] == c.t_exit_s[i]
         assert ci.cpa.d_cpa_m[0] == c.cpa.d_cpa_m[i] and ci.inside[0] == c.inside[i]
+
+
+@pytest.mark.parametrize("vol", [SPHERE, CYLINDER], ids=["sphere", "cylinder"])
+def test_degenerate_velocities_never_give_nan(vol):
+    # Zero, subnormal and tiny relative velocities, per axis and in total, inside and outside.
+    speeds = [0.0, 5e-324, 1e-310, 1e-160, 1e-100, 1e-30]
+    rel_v = []
+    for s_ in speeds:
+        rel_v += [[s_, 0.0, 0.0], [0.0, 0.0, s_], [s_, s_, s_], [-s_, 0.0, -s_]]
+    rel_v = np.array(rel_v)
+    for rel_p in ([40.0, 0.0, 10.0], [400.0, 0.0, 0.0], [0.0, 0.0, 30.0], [0.0, 0.0, -500.0]):
+        p = np.tile(rel_p, (len(rel_v), 1))
+        c = detect_rel(p, rel_v, volume=vol)
+        for arr in (c.t_entry_s, c.t_exit_s, c.cpa.t_cpa_s, c.cpa.d_cpa_m, c.cpa.horizontal_cpa_m):
+            assert not np.isnan(arr).any()
+        inside = bool(vol.contains(rel_p))
+        # Effectively stationary: inside for the whole window, or never.
+        np.testing.assert_array_equal(c.threat, inside)
+        np.testing.assert_array_equal(c.inside, inside)
+        if inside:
+            np.testing.assert_array_equal(c.t_entry_s, 0.0)
+            np.testing.assert_array_equal(c.t_exit_s, 60.0)
+        np.testing.assert_allclose(c.cpa.d_cpa_m, np.linalg.norm(rel_p), rtol=1e-9)
+        t_in, t_out = entry_exit_times(p, rel_v, vol, 60.0)
+        np.testing.assert_array_equal(t_in, c.t_entry_s)
+        np.testing.assert_array_equal(t_out, c.t_exit_s)

@@ -181,28 +181,24 @@ def same_plan(a: AvoidancePlan | None, b: AvoidancePlan | None, tol_m: float = 1
     return True
 
 
-def remaining_waypoints(own: OwnState, wps: tuple[Waypoint, ...], start_index: int, acceptance_m: float) -> int:
+def remaining_waypoints(
+    own: OwnState, wps: tuple[Waypoint, ...], start_index: int, acceptance_m: float, origin_ne: tuple[float, float]
+) -> int:
     """Advance ``start_index`` past plan waypoints the vehicle has reached (within the acceptance
-    radius) or passed (beyond the end of the leg to it, the guidance's "passed" rule)."""
+    radius) or passed (beyond the end of the leg to it, the guidance's "passed" rule).
+    ``origin_ne``: where the plan started (the start of the leg to ``wps[0]``)."""
     i = start_index
-    prev = None
     while i < len(wps):
         w = wps[i]
-        d = math.hypot(w.north_m - own.north_m, w.east_m - own.east_m)
-        if d <= acceptance_m:
+        if math.hypot(w.north_m - own.north_m, w.east_m - own.east_m) <= acceptance_m:
             i += 1
-            prev = w
             continue
-        if prev is not None or i > 0:
-            a = prev if prev is not None else wps[i - 1]
-            leg = np.array([w.north_m - a.north_m, w.east_m - a.east_m])
-            ll = float(np.hypot(*leg))
-            if ll > 1e-6:
-                along = float(np.array([own.north_m - a.north_m, own.east_m - a.east_m]) @ leg) / ll
-                if along > ll:
-                    i += 1
-                    prev = w
-                    continue
+        a = origin_ne if i == 0 else (wps[i - 1].north_m, wps[i - 1].east_m)
+        leg = np.array([w.north_m - a[0], w.east_m - a[1]])
+        ll = float(np.hypot(*leg))
+        if ll > 1e-6 and float(np.array([own.north_m - a[0], own.east_m - a[1]]) @ leg) / ll > ll:
+            i += 1
+            continue
         break
     return i
 

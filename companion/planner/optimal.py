@@ -103,6 +103,7 @@ class OptimalPlanner:
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
         self._v_force = self.limits.cruise_speed_mps  # speed the vehicle holds (m/s)
         self._plan_base_speed = self.limits.cruise_speed_mps  # speed in force when the plan was made
+        self._plan_origin = (0.0, 0.0)  # where the plan was made (start of the leg to waypoint 0)
 
     # ---------------------------------------------------------------- helpers
     @property
@@ -297,7 +298,9 @@ class OptimalPlanner:
         active_wps: tuple[Waypoint, ...] = ()
         self._v_force = v
         if self.plan is not None:
-            self.plan_next = remaining_waypoints(own, self.plan.waypoints, self.plan_next, self.limits.acceptance_radius_m)
+            self.plan_next = remaining_waypoints(
+                own, self.plan.waypoints, self.plan_next, self.limits.acceptance_radius_m, self._plan_origin
+            )
             active_wps = self.plan.waypoints[self.plan_next :]
             self._v_force = self._plan_base_speed
             for w in self.plan.waypoints[: self.plan_next + 1]:
@@ -405,6 +408,7 @@ class OptimalPlanner:
         if self.plan is not None and same_plan(plan, self._remaining_plan()):
             return Decision(action="keep", plan=self.plan, threats=threats, level=level)
         self._plan_base_speed = self._v_force
+        self._plan_origin = (own.north_m, own.east_m)
         self.plan = plan
         self.plan_next = 0
         self.plan_tracks = tuple(sorted(set(ids) | set(self.plan_tracks)))

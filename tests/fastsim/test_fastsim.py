@@ -7,10 +7,8 @@ they exist (the per-geometry closed-loop separation tests live in tests/planner/
 
 from __future__ import annotations
 
-import dataclasses
 import importlib.util
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -247,10 +245,22 @@ def test_cli_missing_files_and_bad_output_dir(tmp_path: Path, capsys: pytest.Cap
     assert "safety.radius_m" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(not (ROOT / "config" / "scenarios" / "head_on.yaml").exists(), reason="scenarios not shipped")
-def test_shipped_head_on_conflicts_without_avoidance() -> None:
+SHIPPED = sorted((ROOT / "config" / "scenarios").glob("*.yaml"))
+
+
+@pytest.mark.skipif(not SHIPPED, reason="scenarios not shipped")
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_every_shipped_scenario_runs_and_conflicts_without_avoidance(path: Path) -> None:
     from sim_vehicle.scenario import load_scenario
 
-    res = run_scenario(load_scenario(ROOT / "config" / "scenarios" / "head_on.yaml"), CompanionConfig(), "none",
-                       record_truth=False)
-    assert res.summary["min_distance_m"] < CompanionConfig().safety.radius_m
+    res = run_scenario(load_scenario(path), CompanionConfig(), "none", record_truth=False)
+    assert res.summary["min_distance_m"] < RS  # each shipped geometry is a genuine conflict
+    assert res.summary["sim_time_s"] > 0 and json.dumps(res.summary)
+
+
+def test_cli_config_before_subcommand(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    scen = write_yaml(tmp_path / "h.yaml", head_on())
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("safety: {radius_m: 400}\n")
+    assert cli_main(["--config", str(cfg), "simulate", "--scenario", str(scen), "--strategy", "none"]) == 0
+    assert "vs RS 400 m" in capsys.readouterr().out

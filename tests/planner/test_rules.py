@@ -25,8 +25,11 @@ def decide(pos_neu, vel_neu, stationary=False, **kw):
 
 
 def test_rule_f_vertical_minimum_changes_altitude_away():
-    d = decide((1000, 0, 180), (0, 0, 0), stationary=True)  # passes 80 m above us, dead ahead
+    d = decide((1000, 0, 180), (0, 0, 0), stationary=True, min_alt_m=0.0)  # 80 m above, dead ahead
     assert (d.rule, d.manoeuvre) == (Rule.F, Manoeuvre.DOWN)
+    # descending the 70 m needed would break the floor: climb over it instead
+    d = decide((1000, 0, 180), (0, 0, 0), stationary=True, min_alt_m=50.0)
+    assert (d.rule, d.manoeuvre) == (Rule.F, Manoeuvre.UP)
     d = decide((1000, 0, 30), (0, 0, 0), stationary=True, min_alt_m=0.0)
     assert (d.rule, d.manoeuvre) == (Rule.F, Manoeuvre.UP)
 
@@ -38,8 +41,11 @@ def test_rule_f_blocked_by_floor_and_ceiling_turns_instead():
 
 def test_rule_c_intruder_crossing_our_altitude_climbs_or_descends_opposite():
     # below us, climbing through our level on a head-on course
-    d = decide((2000, 0, 40), (-20, 0, 1.5))
+    d = decide((2000, 0, 40), (-20, 0, 1.5), min_alt_m=-200.0)
     assert (d.rule, d.manoeuvre) == (Rule.C, Manoeuvre.DOWN)
+    # with the floor at 30 m there is no room to descend 135 m: the other sense
+    d = decide((2000, 0, 40), (-20, 0, 1.5))
+    assert (d.rule, d.manoeuvre) == (Rule.C, Manoeuvre.UP)
     d = decide((2000, 0, 160), (-20, 0, -1.5))
     assert (d.rule, d.manoeuvre) == (Rule.C, Manoeuvre.UP)
 

@@ -31,3 +31,61 @@ def scenario_dict(**overrides: Any) -> dict[str, Any]:
     d = copy.deepcopy(BASE)
     d.update(copy.deepcopy(overrides))
     return d
+
+
+import os
+import subprocess
+import sys
+import time
+
+
+class SimProcess:
+    """A ``python -m sim_vehicle`` child bound to an ephemeral loopback port."""
+
+    def __init__(self, scenario_path: Path | str, *args: str, speedup: float = 10.0) -> None:
+        cmd = [sys.executable, "-m", "sim_vehicle", "--scenario", str(scenario_path),
+               "--mavlink", "udpin:127.0.0.1:0", "--speedup", str(speedup), *args]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     cwd=str(REPO), env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        self.port = 0
+        deadline = time.monotonic() + 15
+        assert self.proc.stdout is not None
+        while time.monotonic() < deadline:
+            line = self.proc.stdout.readline()
+            if not line:
+                break
+            if line.startswith("sim-vehicle: listening on udpin:127.0.0.1:"):
+                self.port = int(line.strip().rsplit(":", 1)[1])
+                break
+        if not self.port:
+            self.proc.kill()
+            raise RuntimeError(f"sim-vehicle did not start: {self.proc.stderr.read() if self.proc.stderr else ''}")
+
+    def stop(self, timeout: float = 10.0) -> tuple[int, str, str]:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+        out, err = self.proc.communicate(timeout=timeout)
+        return self.proc.returncode, out, err
+
+    def wait(self, timeout: float = 30.0) -> tuple[int, str, str]:
+        out, err = self.proc.communicate(timeout=timeout)
+        return self.proc.returncode, out, err
+
+
+def client(port: int, source_system: int = 255, source_component: int = 190):
+    """A pymavlink client that has announced itself to the sim (so that the sim answers it)."""
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=source_system,
+                                   source_component=source_component, dialect="ardupilotmega")
+    m.mav.heartbeat_send(6, 8, 0, 0, 0)
+    return m
+
+
+def recv(m, type_, timeout: float = 5.0, cond=None):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = m.recv_match(type=type_, blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+        if msg is not None and (cond is None or cond(msg)):
+            return msg
+    raise AssertionError(f"no {type_} within {timeout} s")

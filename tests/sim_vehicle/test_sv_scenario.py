@@ -42,8 +42,7 @@ def test_demo_has_every_kind_of_threat_and_lasts_four_to_five_minutes():
         sim.step(1.0)
     assert 240 <= sim.completed_t_s <= 300
     ca = sim.summary()["closest_approach"]
-    assert all(v["distance_m"] < 150 for v in ca.values() if int(v["distance_m"]) >= 0 and v["distance_m"] < 70) 
-    assert sum(v["distance_m"] < 150 for v in ca.values()) >= 5
+    assert sum(v["distance_m"] < 75 for v in ca.values()) >= 5
 
 
 def test_hex_icao_addresses_parse(tmp_path):
