@@ -36,6 +36,13 @@ enter (so for a sphere without margins a straight path enters iff ``d < RS``).
 
 Threat levels (:func:`threat_levels`) follow the time to entry with hysteresis: a level is raised
 as soon as ``t_entry <= threshold`` and held until ``t_entry > threshold + hysteresis_s``.
+
+Performance (``python -m bench.detect``): every path is whole-array numpy, with no per-track
+Python loop. Relative positions and velocities are laid out component-major ``(3, n)``, so each
+pass runs over contiguous rows; the Gram terms come from ``einsum`` over those rows; misses
+travel through the interval arithmetic as NaN, so the common path needs no masks; the rare
+cases (zero relative velocity, non-finite input) are detected by one reduction and patched
+vectorised; work arrays come from a per-thread pool; and each result is one allocation.
 """
 
 from __future__ import annotations
@@ -185,11 +192,10 @@ def _raise_non_finite(arrays: dict[str, NDArray[np.float64]]) -> None:
     raise ValueError("inputs too large: squared distances overflow float64")
 
 
-# Relative speeds at or below these are "no relative motion": it keeps -1/|V|^2 and -1/v_z far
-# from overflow, so no NaN can come from the arithmetic itself (1e-100 m/s is zero by any
-# physical measure).
-_V2_MIN = 1e-200
-_VZ_MIN = 1e-100
+# "No relative motion" is decided per element by the arithmetic itself: where -1/|V|^2 (or
+# rz * -1/v_z) overflows, the element is treated as not moving; everywhere else the exact
+# formulas are used (they stay NaN-free down to that point). No speed threshold, so a track's
+# result never depends on the other tracks in the call.
 
 # Work arrays for problems up to this many elements come from a per-thread pool that is reused
 # from call to call. Allocating and freeing a few MB of temporaries per call otherwise makes the
@@ -197,7 +203,7 @@ _VZ_MIN = 1e-100
 # the arithmetic (measured: 700 us vs 300 us for 10,000 tracks). Results never alias the pool.
 _POOL_MAX = 1 << 16
 _POOL_FLOATS = 24
-_POOL_BOOLS = 6
+_POOL_BOOLS = 4
 _local = threading.local()
 
 
@@ -269,8 +275,7 @@ def _inverse_rate(
     # One reduction is the cheap common-case test: tq is all finite unless some |V|^2 is 0
     # (then -1/|V|^2 = -inf and tq = NaN) or an input is not finite.
     if not np.isfinite(np.add.reduce(tq)):
-        still = np.less_equal(v2, _V2_MIN)
-        still |= np.isinf(ninv)
+        still = np.isinf(ninv)
         tq[still] = 0.0
         ninv[still] = -_INF
     return ninv, tq
@@ -298,7 +303,7 @@ def _gram(w: _Work, r: NDArray[np.float64], v: NDArray[np.float64], horizontal: 
     return _Gram(r2, v2, rv, ninv, tq, rh2, vh2, rvh)
 
 
-def _needs_horizontal(volume: SafetyVolume, inflate: NDArray[np.float64] | float) -> bool:
+def _needs_horizontal(volume: SafetyVolume) -> bool:
     """Whether the interval code needs the horizontal Gram terms (cylinder or spheroid)."""
     return volume.kind == "cylinder" or volume.horizontal_margin_m != volume.vertical_margin_m
 
@@ -357,24 +362,23 @@ def _intervals(
     np.add(tq, half, out=t_exit)
     if volume.kind == "cylinder":
         # Vertical slab |rz + vz t| < b: centre time -rz/vz, half-width b/|vz|.
-        abs_z = np.abs(rz, out=w.f())
-        in_slab = np.less(abs_z, b, out=w.b())
-        np.less(c, 0.0, out=inside)
-        inside &= in_slab
         ninv_z = np.divide(-1.0, vz, out=w.f())
         tc = np.multiply(rz, ninv_z, out=w.f())
         hw = np.abs(ninv_z, out=ninv_z)
         hw *= b
         # tc is all finite unless some v_z is 0 (tc = rz * -inf): one reduction tests that.
         if not np.isfinite(np.add.reduce(tc)):
-            still = np.less_equal(np.abs(vz), _VZ_MIN)
-            still |= ~np.isfinite(tc)
+            still = ~np.isfinite(tc)
+            b_still = b[still] if np.ndim(b) else b
             tc[still] = 0.0
-            hw[still] = np.where(in_slab[still], _INF, np.nan)
-        z1 = np.subtract(tc, hw, out=abs_z)
+            hw[still] = np.where(np.abs(rz[still]) < b_still, _INF, np.nan)
+        z1 = np.subtract(tc, hw, out=w.f())
         np.maximum(t_entry, z1, out=t_entry)  # np.maximum/minimum propagate NaN (a miss)
         hw += tc
         np.minimum(t_exit, hw, out=t_exit)
+        # Inside now iff now lies in both open intervals (NaN, a miss, fails both tests).
+        np.less(t_entry, 0.0, out=inside)
+        inside &= np.greater(t_exit, 0.0, out=w.b())
     np.maximum(t_entry, 0.0, out=t_entry)
     np.minimum(t_exit, t_max, out=t_exit)
     # Strict: a tangent, or a touch exactly at the end of the window, is not an entry; being
@@ -431,7 +435,7 @@ def entry_exit_times(
     out = np.empty((2, m))
     flags = np.empty((2, m), dtype=bool)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        g = _gram(w, r, vv, _needs_horizontal(volume, inf_))
+        g = _gram(w, r, vv, _needs_horizontal(volume))
         if not np.isfinite(np.add.reduce(g.r2) + np.add.reduce(g.tq)):
             _raise_non_finite({"rel_pos_ned": p, "rel_vel_ned": v})
         _intervals(w, r, vv, g, volume, tm, inf_, out[0], out[1], flags[0], flags[1])
@@ -485,7 +489,8 @@ def _prepare(
 
 
 # Rows of the one float block holding a result's arrays (one allocation per call, see _Work).
-_RANGE, _TCPA, _D, _HCPA, _VCPA, _ENTRY, _EXIT, _MISS = 0, 1, 2, 3, 4, 5, 6, 7
+# _RANGE, _D and _HCPA are adjacent so that one sqrt call serves all three.
+_RANGE, _D, _HCPA, _TCPA, _VCPA, _ENTRY, _EXIT, _MISS = 0, 1, 2, 3, 4, 5, 6, 7
 
 
 def _cpa(
@@ -506,11 +511,11 @@ def _cpa(
     hm = np.einsum("ij,ij->j", mh, mh, out=out[_HCPA])
     d = np.multiply(mz, mz, out=out[_D])
     d += hm
-    np.sqrt(d, out=d)
-    np.sqrt(hm, out=hm)
+    np.copyto(out[_RANGE], g.r2)
+    np.sqrt(out[_RANGE : _HCPA + 1], out=out[_RANGE : _HCPA + 1])
     np.greater(g.rv, 0.0, out=diverging)
     cpa = Cpa(
-        range_m=np.sqrt(g.r2, out=out[_RANGE]),
+        range_m=out[_RANGE],
         t_cpa_s=t,
         d_cpa_m=d,
         miss_ned=miss.T,
@@ -597,7 +602,7 @@ def detect_conflicts(
     out = np.empty((_MISS + 3, n))
     flags = np.empty((3, n), dtype=bool)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        cpa, g = _cpa(w, r, v, pos, vel, _needs_horizontal(volume, inflate), out, flags[0])
+        cpa, g = _cpa(w, r, v, pos, vel, _needs_horizontal(volume), out, flags[0])
         _intervals(w, r, v, g, volume, lookahead, inflate, out[_ENTRY], out[_EXIT], flags[1], flags[2])
     return Conflicts(cpa=cpa, t_entry_s=out[_ENTRY], t_exit_s=out[_EXIT], threat=flags[2], inside=flags[1])
 
@@ -643,6 +648,8 @@ def threat_levels(
     # A non-threat has t_entry = +inf by contract; force it so that a caller's own sentinel
     # (e.g. a large finite number) cannot hold a level.
     t_eff = np.where(thr, t, _INF)
+    if np.isnan(t_eff).any():
+        raise ValueError("t_entry_s: NaN for a track flagged as a threat")
     levels = np.zeros(t.shape, dtype=np.int8)
     for level, thresh in (
         (ThreatLevel.ADVISORY, advisory_s),

@@ -108,9 +108,22 @@ def render_png(path: str | Path, data: PlotInput, *, dpi: int = 110) -> Path:
         ax_top.add_patch(Circle((s[i_tr, 2], s[i_tr, 1]), data.safety_radius_m, fill=False,
                                 color="tab:red", lw=0.9, ls="--", alpha=0.8, zorder=1))
         ca_labelled = True
+    # Frame the vehicle's world: the route, the flown path and what lies near them; long
+    # intruder tracks are clipped rather than shrinking everything else.
+    pts = [own[:, 1:3]]
+    if len(route):
+        pts.append(route[:, :2])
+    if len(avoid):
+        pts.append(avoid[:, :2])
+    box = np.vstack(pts)
+    margin = max(3.0 * data.safety_radius_m, 400.0)
+    lo = box.min(axis=0) - margin
+    hi = box.max(axis=0) + margin
+    ax_top.set_xlim(lo[1], hi[1])
+    ax_top.set_ylim(lo[0], hi[0])
     ax_top.set_xlabel("east (m)")
     ax_top.set_ylabel("north (m)")
-    ax_top.set_aspect("equal", adjustable="datalim")
+    ax_top.set_aspect("equal", adjustable="box")
     ax_top.grid(True, alpha=0.3)
     ax_top.legend(loc="best", fontsize=8)
     ax_top.set_title(f"top view (circles: safety radius RS = {data.safety_radius_m:g} m)", fontsize=9)

@@ -510,7 +510,8 @@ def test_vectorised_equals_one_by_one(n, seed, kind):
 
 @pytest.mark.parametrize("vol", [SPHERE, CYLINDER], ids=["sphere", "cylinder"])
 def test_degenerate_velocities_never_give_nan(vol):
-    # Zero, subnormal and tiny relative velocities, per axis and in total, inside and outside.
+    # Zero, subnormal and tiny relative velocities, per axis and in total, inside and outside
+    # (given directly as relative motion: ownship at rest).
     speeds = [0.0, 5e-324, 1e-310, 1e-160, 1e-100, 1e-30]
     rel_v = []
     for s_ in speeds:
@@ -518,17 +519,71 @@ def test_degenerate_velocities_never_give_nan(vol):
     rel_v = np.array(rel_v)
     for rel_p in ([40.0, 0.0, 10.0], [400.0, 0.0, 0.0], [0.0, 0.0, 30.0], [0.0, 0.0, -500.0]):
         p = np.tile(rel_p, (len(rel_v), 1))
-        c = detect_rel(p, rel_v, volume=vol)
+        c = detect_conflicts([0, 0, 0], [0, 0, 0], p, rel_v, vol, 60.0)
         for arr in (c.t_entry_s, c.t_exit_s, c.cpa.t_cpa_s, c.cpa.d_cpa_m, c.cpa.horizontal_cpa_m):
             assert not np.isnan(arr).any()
         inside = bool(vol.contains(rel_p))
-        # Effectively stationary: inside for the whole window, or never.
+        # Nothing moves measurably within 60 s: inside for the whole window, or never.
         np.testing.assert_array_equal(c.threat, inside)
         np.testing.assert_array_equal(c.inside, inside)
         if inside:
             np.testing.assert_array_equal(c.t_entry_s, 0.0)
             np.testing.assert_array_equal(c.t_exit_s, 60.0)
-        np.testing.assert_allclose(c.cpa.d_cpa_m, np.linalg.norm(rel_p), rtol=1e-9)
+        assert (c.cpa.d_cpa_m <= np.linalg.norm(rel_p) * (1 + 1e-12)).all()
+        # Exactly zero relative velocity: the CPA is now.
+        assert c.cpa.t_cpa_s[0] == 0.0 and c.cpa.d_cpa_m[0] == pytest.approx(np.linalg.norm(rel_p))
+        # Each element's answer does not depend on the others in the call.
+        for i in range(len(rel_v)):
+            ci = detect_conflicts([0, 0, 0], [0, 0, 0], p[i : i + 1], rel_v[i : i + 1], vol, 60.0)
+            assert ci.cpa.t_cpa_s[0] == c.cpa.t_cpa_s[i] and ci.cpa.d_cpa_m[0] == c.cpa.d_cpa_m[i]
+            assert ci.t_entry_s[0] == c.t_entry_s[i] and ci.t_exit_s[0] == c.t_exit_s[i]
         t_in, t_out = entry_exit_times(p, rel_v, vol, 60.0)
         np.testing.assert_array_equal(t_in, c.t_entry_s)
         np.testing.assert_array_equal(t_out, c.t_exit_s)
+
+
+def test_results_do_not_alias_the_work_pool():
+    # Work arrays are reused between calls; results must not be overwritten by a later call.
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-3000, 3000, (500, 3))
+    vel = rng.uniform(-50, 50, (500, 3))
+    for vol in (SPHERE, CYLINDER):
+        first = detect_conflicts(OWN_POS, OWN_VEL, pos, vel, vol, 60.0)
+        snap = {k: np.array(getattr(first, k), copy=True) for k in ("t_entry_s", "t_exit_s", "threat", "inside")}
+        cpa_snap = {k: np.array(getattr(first.cpa, k), copy=True) for k in ("range_m", "t_cpa_s", "d_cpa_m", "miss_ned")}
+        t_in, t_out = entry_exit_times(pos - OWN_POS, vel - OWN_VEL, vol, 60.0)
+        t_in_snap = t_in.copy()
+        for _ in range(3):
+            detect_conflicts(OWN_POS, -OWN_VEL, pos[::-1], -vel, vol, 30.0, 25.0)
+            entry_exit_times(pos[::-1], vel, vol, 10.0)
+            closest_approach(OWN_POS, OWN_VEL, pos[:7], vel[:7])
+        for k, v in snap.items():
+            np.testing.assert_array_equal(getattr(first, k), v)
+        for k, v in cpa_snap.items():
+            np.testing.assert_array_equal(getattr(first.cpa, k), v)
+        np.testing.assert_array_equal(t_in, t_in_snap)
+        np.testing.assert_array_equal(t_in, first.t_entry_s)
+
+
+def test_threads_get_their_own_work_pool():
+    import threading
+
+    rng = np.random.default_rng(4)
+    cases = [(rng.uniform(-3000, 3000, (n, 3)), rng.uniform(-50, 50, (n, 3))) for n in (50, 2000, 300, 70_000)]
+    expected = [detect_conflicts(OWN_POS, OWN_VEL, p, v, CYLINDER, 60.0).t_entry_s.copy() for p, v in cases]
+    errors: list[str] = []
+
+    def worker(k: int) -> None:
+        for i in range(40):
+            j = (i + k) % len(cases)
+            got = detect_conflicts(OWN_POS, OWN_VEL, *cases[j], CYLINDER, 60.0).t_entry_s
+            if not np.array_equal(got, expected[j]):
+                errors.append(f"thread {k} case {j}")
+                return
+
+    threads = [threading.Thread(target=worker, args=(k,)) for k in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors

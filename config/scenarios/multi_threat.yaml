@@ -1,5 +1,5 @@
 # Multi-threat: a head-on intruder, a crossing intruder from the left and a stationary
-# obstacle, all within ~15 s of each other. Without avoidance every CPA is under 50 m.
+# obstacle, CPAs within 26 s of each other. Without avoidance every CPA is under 50 m.
 name: multi_threat
 origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_amsl_m: 488.0}
 duration_s: 320
