@@ -201,7 +201,8 @@ def _raise_non_finite(arrays: dict[str, NDArray[np.float64]]) -> None:
 # from call to call. Allocating and freeing a few MB of temporaries per call otherwise makes the
 # C allocator hand pages back to the OS and fault them in again every time, which cost more than
 # the arithmetic (measured: 700 us vs 300 us for 10,000 tracks). Results never alias the pool.
-_POOL_MAX = 1 << 16
+_POOL_MAX = 1 << 15  # elements: at most ~6 MB of work arrays per thread
+_CHUNK = _POOL_MAX  # entry_exit_times processes larger problems in chunks of this size
 _POOL_FLOATS = 24
 _POOL_BOOLS = 4
 _local = threading.local()
@@ -420,25 +421,32 @@ def entry_exit_times(
         raise ValueError("inflate_m: must be finite and >= 0")
     shape = np.broadcast_shapes(p.shape[:-1], v.shape[:-1], t_max.shape, inflate.shape)
     m = int(np.prod(shape))
-    w = _Work(m)
-    # Component-major (3, m) copies: every later operation runs on contiguous rows.
-    r = w.f(3)
-    vv = w.f(3)
-    np.copyto(r.reshape((3,) + shape), np.moveaxis(np.broadcast_to(p, shape + (3,)), -1, 0))
-    np.copyto(vv.reshape((3,) + shape), np.moveaxis(np.broadcast_to(v, shape + (3,)), -1, 0))
-    tm: NDArray[np.float64] | float = (
-        float(t_max) if t_max.ndim == 0 else np.ascontiguousarray(np.broadcast_to(t_max, shape)).reshape(m)
-    )
-    inf_: NDArray[np.float64] | float = (
-        float(inflate) if inflate.ndim == 0 else np.ascontiguousarray(np.broadcast_to(inflate, shape)).reshape(m)
-    )
+    pm = np.broadcast_to(p, shape + (3,)).reshape(m, 3)
+    vm = np.broadcast_to(v, shape + (3,)).reshape(m, 3)
+    tm = None if t_max.ndim == 0 else np.broadcast_to(t_max, shape).reshape(m)
+    um = None if inflate.ndim == 0 else np.broadcast_to(inflate, shape).reshape(m)
+    horizontal = _needs_horizontal(volume)
     out = np.empty((2, m))
-    flags = np.empty((2, m), dtype=bool)
+    # Large problems (the planner's K x S x N) run in pooled chunks: elementwise maths, so the
+    # result is identical, and the work arrays are reused instead of faulted in afresh.
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        g = _gram(w, r, vv, _needs_horizontal(volume))
-        if not np.isfinite(np.add.reduce(g.r2) + np.add.reduce(g.tq)):
-            _raise_non_finite({"rel_pos_ned": p, "rel_vel_ned": v})
-        _intervals(w, r, vv, g, volume, tm, inf_, out[0], out[1], flags[0], flags[1])
+        for lo in range(0, m, _CHUNK):
+            hi = min(m, lo + _CHUNK)
+            w = _Work(hi - lo)
+            # Component-major (3, k) copies: every later operation runs on contiguous rows.
+            r = w.f(3)
+            vv = w.f(3)
+            np.copyto(r, pm[lo:hi].T)
+            np.copyto(vv, vm[lo:hi].T)
+            g = _gram(w, r, vv, horizontal)
+            if not np.isfinite(np.add.reduce(g.r2) + np.add.reduce(g.tq)):
+                _raise_non_finite({"rel_pos_ned": p, "rel_vel_ned": v})
+            _intervals(
+                w, r, vv, g, volume,
+                float(t_max) if tm is None else tm[lo:hi],
+                float(inflate) if um is None else um[lo:hi],
+                out[0, lo:hi], out[1, lo:hi], w.b(), w.b(),
+            )
     return out[0].reshape(shape), out[1].reshape(shape)
 
 

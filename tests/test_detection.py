@@ -587,3 +587,30 @@ def test_threads_get_their_own_work_pool():
     for t in threads:
         t.join()
     assert not errors
+
+
+def test_entry_exit_times_chunked_equals_unchunked():
+    # Larger than one processing chunk (32768): the answer must not depend on where chunks split.
+    from companion import detection
+
+    rng = np.random.default_rng(5)
+    n = 2 * detection._CHUNK + 123
+    rel_p = rng.uniform(-2000, 2000, (n, 3))
+    rel_v = rng.uniform(-40, 40, (n, 3))
+    rel_v[::7, 2] = 0.0  # some exactly level pairs
+    rel_v[::11] = 0.0  # and some with no relative motion
+    t_max = rng.uniform(0, 60, n)
+    infl = rng.uniform(0, 30, n)
+    for vol in (SPHERE, CYLINDER, SafetyVolume(kind="sphere", radius_m=150.0, vertical_margin_m=30.0)):
+        t_in, t_out = entry_exit_times(rel_p, rel_v, vol, t_max, infl)
+        for lo, hi in ((0, 1000), (detection._CHUNK - 500, detection._CHUNK + 500), (n - 700, n)):
+            a, b = entry_exit_times(rel_p[lo:hi], rel_v[lo:hi], vol, t_max[lo:hi], infl[lo:hi])
+            np.testing.assert_array_equal(a, t_in[lo:hi])
+            np.testing.assert_array_equal(b, t_out[lo:hi])
+
+
+def test_entry_exit_times_empty_and_planner_broadcast_of_velocity():
+    t_in, t_out = entry_exit_times(np.zeros((0, 3)), np.zeros((0, 3)), CYLINDER, 10.0)
+    assert t_in.shape == (0,) and t_out.shape == (0,)
+    t_in, t_out = entry_exit_times(np.zeros((4, 0, 3)), np.zeros((1, 0, 3)), SPHERE, np.ones((4, 1)))
+    assert t_in.shape == (4, 0)
