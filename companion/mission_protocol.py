@@ -674,18 +674,35 @@ MAV_CMD_REQUEST_MESSAGE = 512
 COMMAND_ATTEMPTS_BEFORE_FALLBACK = 2  # unanswered DO_SET_MISSION_CURRENT before MISSION_SET_CURRENT
 
 
+def next_nav_seq(items: Sequence[MissionItem] | None, seq: int) -> int:
+    """The first navigation item (MAV_CMD_NAV_*, ids below 100) at or after ``seq``; ``seq``
+    itself when there is none or ``items`` is unknown."""
+    if not items:
+        return seq
+    for k in range(seq, len(items)):
+        if items[k].command < 100:
+            return k
+    return seq
+
+
 class SetCurrentTransfer(Transfer):
     """Make ``seq`` the active item: COMMAND_LONG(MAV_CMD_DO_SET_MISSION_CURRENT) answered by
     COMMAND_ACK, confirmed by a MISSION_CURRENT showing ``seq`` (requested with
     MAV_CMD_REQUEST_MESSAGE if it does not come by itself). Falls back to the older
     MISSION_SET_CURRENT when the command is UNSUPPORTED or unanswered twice. A MISSION_CURRENT
-    showing ``seq`` confirms in any state (the ack may be lost)."""
+    showing ``seq`` confirms in any state (the ack may be lost).
 
-    def __init__(self, seq: int, peer: Peer, timing: Timing = Timing()) -> None:
+    ``accept_through``: when ``seq`` is not a navigation item (e.g. a DO_CHANGE_SPEED), an
+    autopilot executes it at once and reports the next navigation item as current (ArduPilot's
+    MISSION_CURRENT shows the active nav command); any seq in ``[seq, accept_through]`` then
+    confirms."""
+
+    def __init__(self, seq: int, peer: Peer, timing: Timing = Timing(), *, accept_through: int | None = None) -> None:
         super().__init__(peer, timing, 0)
         if not 0 <= seq <= 65535:
             raise ValueError(f"seq must be 0..65535, got {seq}")
         self.seq = seq
+        self.accept_through = seq if accept_through is None else max(seq, accept_through)
         self._confirmation = 0
         self._last_current: int | None = None
         self._accepted = False
@@ -712,8 +729,8 @@ class SetCurrentTransfer(Transfer):
 
     def _on_current(self, msg: MissionCurrent, now: float) -> list[Message]:
         self._last_current = msg.seq
-        if msg.seq == self.seq:
-            self._succeed(self.seq)
+        if self.seq <= msg.seq <= self.accept_through:
+            self._succeed(msg.seq)
         return []
 
     def _on_command_ack(self, msg: CommandAck, now: float) -> list[Message]:
@@ -893,7 +910,8 @@ class UploadAndVerify(Transfer):
             if err is None:
                 return self._begin(Phase.VERIFY, DownloadTransfer(self.peer, self.timing), now)
             if self._may_repeat(ph, err):
-                return self._begin(ph, SetCurrentTransfer(self.current_seq or 0, self.peer, self.timing), now)
+                return self._begin(ph, SetCurrentTransfer(self.current_seq or 0, self.peer, self.timing,
+                                                       accept_through=next_nav_seq(self.items, self.current_seq or 0)), now)
             return self._failure(err, now)
         if ph is Phase.VERIFY:
             if err is not None and self._may_repeat(ph, err):
@@ -926,7 +944,8 @@ class UploadAndVerify(Transfer):
                 return self._restore_again(now, f"restored mission differs: {diff}")
             if self.restore_current_seq is not None:
                 return self._begin(Phase.RESTORE_SET_CURRENT,
-                                   SetCurrentTransfer(self.restore_current_seq, self.peer, self.timing), now)
+                                   SetCurrentTransfer(self.restore_current_seq, self.peer, self.timing,
+                                                      accept_through=next_nav_seq(self.last_known_good, self.restore_current_seq)), now)
             self._fail(self._original_error.with_restored(True))
             return []
         if ph is Phase.RESTORE_SET_CURRENT:
@@ -947,7 +966,8 @@ class UploadAndVerify(Transfer):
 
     def _after_upload(self, now: float) -> list[Message]:
         if self.current_seq is not None:
-            return self._begin(Phase.SET_CURRENT, SetCurrentTransfer(self.current_seq, self.peer, self.timing), now)
+            return self._begin(Phase.SET_CURRENT, SetCurrentTransfer(self.current_seq, self.peer, self.timing,
+                                                                         accept_through=next_nav_seq(self.items, self.current_seq)), now)
         return self._begin(Phase.VERIFY, DownloadTransfer(self.peer, self.timing), now)
 
     def _failure(self, err: MissionError, now: float) -> list[Message]:

@@ -24,6 +24,7 @@ class VehicleClock:
     _last_wall: float | None = None
     _last_veh: float = 0.0
     reboots: int = 0
+    _last_now: float = float("-inf")
 
     #: Window over which the rate is estimated (wall seconds); short enough to follow a change.
     RATE_WINDOW_S = 1.0
@@ -36,6 +37,7 @@ class VehicleClock:
             self.reboots += 1
             rebooted = True
             self._wall0 = None
+            self._last_now = float("-inf")
         if self._wall0 is None:
             self._wall0, self._veh0 = wall_s, veh
         elif wall_s - self._wall0 >= self.RATE_WINDOW_S:
@@ -51,10 +53,13 @@ class VehicleClock:
         return self._last_wall is not None
 
     def now(self, wall_s: float) -> float:
-        """Vehicle time (seconds since its boot) at wall time ``wall_s``."""
+        """Vehicle time (seconds since its boot) at wall time ``wall_s``; never goes backwards
+        between reboots (a new rate estimate must not reorder decisions)."""
         if self._last_wall is None:
             return wall_s
-        return self._last_veh + max(0.0, wall_s - self._last_wall) * self.rate
+        t = self._last_veh + max(0.0, wall_s - self._last_wall) * self.rate
+        self._last_now = max(self._last_now, t)
+        return self._last_now
 
     def wall_interval(self, vehicle_s: float) -> float:
         """The wall time that ``vehicle_s`` seconds of vehicle time take."""

@@ -46,8 +46,11 @@ def test_separation_held_and_mission_restored(tmp_path: Path, scenario: str) -> 
 
 
 def test_parity_with_fast_time_simulation(tmp_path: Path) -> None:
-    """The same scenario flown in-process and over MAVLink chooses the same manoeuvre kinds."""
-    scenario = "head_on.yaml"
+    """The same scenario flown in-process and over MAVLink chooses the same manoeuvre kinds.
+
+    (Crossing from the right, not head-on: head-on is symmetric, so left and right are equally
+    good there and the tie may fall either way on slightly different timing.)"""
+    scenario = "crossing_right.yaml"
     fast = run_scenario(load_scenario(SCENARIOS / scenario), strategy="optimal", record_truth=False)
     fast_kinds = [e["manoeuvre"] for e in fast.events if e["type"] == "manoeuvre"]
     run = start_sim(tmp_path, scenario)

@@ -498,3 +498,20 @@ def test_error_message_is_one_line_with_reason_detail_and_code():
     s = str(e)
     assert "\n" not in s and s.startswith("no space: vehicle rejected the upload")
     assert "vehicle code 4" in s and "previous mission restored" in s
+
+
+def test_set_current_on_a_do_item_is_confirmed_by_the_next_nav_item():
+    # ArduPilot executes a DO item made current at once and reports the next nav command.
+    from companion.mission_protocol import next_nav_seq
+    from companion.model import MAV_CMD_DO_CHANGE_SPEED, MissionItem
+
+    items = [MissionItem(seq=0), MissionItem(seq=1), MissionItem(seq=2, command=MAV_CMD_DO_CHANGE_SPEED),
+             MissionItem(seq=3), MissionItem(seq=4)]
+    assert next_nav_seq(items, 2) == 3 and next_nav_seq(items, 1) == 1 and next_nav_seq(None, 2) == 2
+    sc = SetCurrentTransfer(2, peer(), TIMING, accept_through=next_nav_seq(items, 2))
+    sc.start(0.0)
+    sc.receive(cmd_ack(codec.MAV_RESULT_ACCEPTED), 0.1)
+    sc.receive(current(4), 0.2)  # beyond the nav item: not what we asked for
+    assert not sc.done
+    sc.receive(current(3), 0.3)
+    assert sc.result == 3
