@@ -98,6 +98,8 @@ class AvoidanceCore:
         self.operator_items = list(items)
         self.active = avoidance_active
         self.wanted = None
+        if avoidance_active is None:
+            self._reset_planner()  # its plan, if any, is not what the vehicle flies now
 
     def on_report(self, report: TrafficReport, now: float, own: OwnState | None) -> bool:
         return self.tracker.update(report, now, own)
@@ -190,8 +192,15 @@ class AvoidanceCore:
             self.wanted = None
         if operator_mission_on_vehicle:
             self.active = None
+        if self.active is None:
+            self._reset_planner()  # the plan never reached the vehicle: plan afresh next cycle
         return {"t_s": json_float(now), "type": "error", "what": f"{change.kind} upload failed", "reason": reason,
                 "operator_mission_on_vehicle": operator_mission_on_vehicle}
+
+    def _reset_planner(self) -> None:
+        reset = getattr(self.planner, "reset", None)  # optional for scripted test planners
+        if reset is not None:
+            reset()
 
     # ------------------------------------------------------------------ events
     def _threat_events(self, now: float, decision: Decision) -> list[dict[str, Any]]:

@@ -7,8 +7,21 @@ Links (``--mavlink``, repeatable):
   returns the bound addresses.
 - ``udpout:HOST:PORT`` sends to a listener (and hears its replies).
 
-Routing: a message with ``peer`` set goes only to the link/address where that (system,
-component) was last heard (falling back to everyone if never heard); others go everywhere.
+Routing of the sim's own messages: a message with ``peer`` set goes only to the link/address
+where that (system, component) was last heard (falling back to everyone if never heard); others
+go everywhere.
+
+Forwarding between peers (what ArduPilot's ``MAVLink_routing`` does, so that a ground station on
+the same port sees the companion's COLLISION, STATUSTEXT and HEARTBEAT): every channel (one
+``udpin`` peer address, or one ``udpout`` link) learns the (system, component) pairs heard on it;
+a received frame is re-sent byte for byte (sequence, source ids and any signature untouched) to
+every *other* channel that :meth:`Router.forward_channels` selects: broadcasts (no
+``target_system`` field, or 0) to every channel with a known peer; addressed messages only to the
+channels where their target was heard. Messages for the sim itself (its system and component) are
+never forwarded, nor RADIO/RADIO_STATUS (a radio's link report is about that one hop).
+Simplification: only frames that arrive whole inside one datagram are forwarded (MAVLink over UDP
+puts whole frames in a datagram); a frame split across datagrams is still processed, not
+forwarded.
 
 Pacing: sim time runs ``speedup`` times faster than the event loop's monotonic clock, in fixed
 50 Hz steps; after every step the autopilot's due messages are sent. If the loop cannot keep up
@@ -20,6 +33,8 @@ from __future__ import annotations
 
 import asyncio
 import sys
+from collections import OrderedDict
+from collections.abc import Hashable
 from dataclasses import dataclass
 from typing import Literal, TextIO
 
@@ -32,6 +47,11 @@ Addr = tuple[str, int]
 MAX_STEPS_PER_WAKE = 250  # keep the loop responsive to datagrams while catching up
 MIN_SLEEP_S = 0.004
 LAG_WARN_WALL_S = 0.25
+MAX_ROUTES = 64  # learned (channel, system, component) routes; the oldest is forgotten beyond it
+NOT_FORWARDED = frozenset({"RADIO", "RADIO_STATUS"})  # per-hop link reports (ArduPilot does the same)
+_STX_V1, _STX_V2 = 0xFE, 0xFD
+_SIGNED_FLAG = 0x01
+_SIGNATURE_LEN = 13
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -61,6 +81,81 @@ def parse_url(url: str) -> LinkURL:
     return LinkURL(mode=mode, host=host, port=port)  # type: ignore[arg-type]
 
 
+def split_frames(data: bytes) -> tuple[list[bytes], bytes]:
+    """Cut a datagram into whole MAVLink 1/2 frames by their headers (no CRC check: the decoder
+    does that). Returns ``(frames, rest)``: ``rest`` is what follows the last whole frame (a
+    partial frame, or bytes with no start marker), kept for the decoder but never forwarded."""
+    frames: list[bytes] = []
+    i, n = 0, len(data)
+    while i < n:
+        stx = data[i]
+        if stx == _STX_V2 and i + 3 <= n:
+            size = 10 + data[i + 1] + 2 + (_SIGNATURE_LEN if data[i + 2] & _SIGNED_FLAG else 0)
+        elif stx == _STX_V1 and i + 2 <= n:
+            size = 6 + data[i + 1] + 2
+        elif stx in (_STX_V1, _STX_V2):
+            break  # a header cut short
+        else:
+            i += 1  # noise before a start marker
+            continue
+        if i + size > n:
+            break
+        frames.append(bytes(data[i:i + size]))
+        i += size
+    return frames, bytes(data[i:])
+
+
+class Router:
+    """ArduPilot-style MAVLink routing table (pure: channels are any hashable keys).
+
+    ``learn(channel, source)`` records that ``source`` (system, component) was heard on
+    ``channel``; ``forward_channels(msg, channel_in)`` lists the other channels ``msg`` must be
+    re-sent on (see the module doc). The sim's own ids are never learned, so a message addressed
+    exactly to the sim is never forwarded."""
+
+    def __init__(self, own: Peer, *, max_routes: int = MAX_ROUTES) -> None:
+        self.own = own
+        self.max_routes = max_routes
+        self._routes: OrderedDict[tuple[Hashable, int, int], None] = OrderedDict()
+
+    def learn(self, channel: Hashable, source: Peer) -> None:
+        if source == self.own or source[0] == 0:
+            return
+        key = (channel, source[0], source[1])
+        if key in self._routes:
+            self._routes.move_to_end(key)
+            return
+        self._routes[key] = None
+        while len(self._routes) > self.max_routes:
+            self._routes.popitem(last=False)
+
+    def forget(self, channel: Hashable) -> None:
+        for key in [k for k in self._routes if k[0] == channel]:
+            del self._routes[key]
+
+    def routes(self) -> list[tuple[Hashable, int, int]]:
+        return list(self._routes)
+
+    def forward_channels(self, msg: Msg, channel_in: Hashable) -> list[Hashable]:
+        if msg.type in NOT_FORWARDED or msg.source == self.own:
+            return []
+        f = msg.fields
+        t_sys = int(f.get("target_system", 0) or 0)
+        has_comp = "target_component" in f
+        t_comp = int(f.get("target_component", 0) or 0) if has_comp else 0
+        broadcast_sys = t_sys == 0
+        if not broadcast_sys and t_sys == self.own[0] and has_comp and t_comp == self.own[1]:
+            return []  # for the sim alone
+        match_sys = broadcast_sys or t_sys == self.own[0]
+        out: list[Hashable] = []
+        for chan, sys_id, comp_id in self._routes:
+            if chan == channel_in or chan in out:
+                continue
+            if broadcast_sys or (sys_id == t_sys and (not has_comp or t_comp == 0 or t_comp == comp_id or not match_sys)):
+                out.append(chan)
+        return out
+
+
 class _UdpLink(asyncio.DatagramProtocol):
     def __init__(self, endpoint: "Endpoint", url: LinkURL) -> None:
         self.endpoint = endpoint
@@ -76,7 +171,19 @@ class _UdpLink(asyncio.DatagramProtocol):
         dec = self.peers.get(addr)
         if dec is None:
             dec = self.peers[addr] = Decoder()
-        self.endpoint._on_datagram(self, addr, dec.decode(data))
+        frames, rest = split_frames(data)
+        decoded: list[tuple[Msg, bytes | None]] = []
+        for frame in frames:
+            msgs = dec.decode(frame)
+            raw = frame if len(msgs) == 1 else None  # forward only what decoded as exactly this frame
+            decoded.extend((m, raw) for m in msgs)
+        if rest:
+            decoded.extend((m, None) for m in dec.decode(rest))
+        self.endpoint._on_datagram(self, addr, decoded)
+
+    def channel(self, addr: Addr) -> tuple["_UdpLink", Addr | None]:
+        """Routing channel: one per peer address on udpin, the link itself on udpout."""
+        return (self, addr if self.url.mode == "udpin" else None)
 
     def error_received(self, exc: Exception) -> None:
         pass  # e.g. ICMP port unreachable while a udpout listener is not up yet: keep going
@@ -113,6 +220,8 @@ class Endpoint:
         self._last_warn = -1e9
         self.messages_sent = 0
         self.messages_received = 0
+        self.router = Router((autopilot.system_id, autopilot.component_id))
+        self.messages_forwarded = 0
 
     async def start(self) -> list[str]:
         """Open every link; returns their descriptions with the bound ports filled in."""
@@ -137,12 +246,23 @@ class Endpoint:
 
     # ---------------------------------------------------------------- traffic in and out
 
-    def _on_datagram(self, link: _UdpLink, addr: Addr, msgs: list[Msg]) -> None:
+    def _on_datagram(self, link: _UdpLink, addr: Addr, msgs: list[tuple[Msg, bytes | None]]) -> None:
         now = asyncio.get_running_loop().time()
-        for m in msgs:
+        chan_in = link.channel(addr)
+        for m, raw in msgs:
             self.messages_received += 1
             self._where[m.source] = (link, addr)
+            self.router.learn(chan_in, m.source)
+            if raw is not None:
+                self.forward(m, raw, chan_in)
             self.deliver(self.ap.handle(m, now))
+
+    def forward(self, msg: Msg, raw: bytes, chan_in: tuple[_UdpLink, Addr | None]) -> None:
+        """Re-send a received frame unchanged to the other channels the router selects."""
+        for chan in self.router.forward_channels(msg, chan_in):
+            out_link, out_addr = chan  # type: ignore[misc]
+            out_link.send(raw, out_addr)
+            self.messages_forwarded += 1
 
     def deliver(self, msgs: list[Msg]) -> None:
         for m in msgs:

@@ -9,7 +9,8 @@ obstacles) and how imperfect the surveillance is. Everything is validated on loa
 Fields beyond DESIGN.md (all optional, additive): ``vehicle.acceptance_radius_m``,
 ``vehicle.max_bank_rate_deg_s``, ``vehicle.max_accel_mps2``, ``vehicle.max_yaw_rate_deg_s``,
 ``vehicle.loiter_radius_m``, ``vehicle.start.speed_mps``, ``traffic[].disappear_s``,
-``traffic[].emitter_type``.
+``traffic[].emitter_type``, ``traffic[].manoeuvres`` (intruder turns and climbs, see
+:class:`ManoeuvreSpec`) and ``surveillance.latency_s`` (report delivery delay).
 """
 
 from __future__ import annotations
@@ -128,6 +129,30 @@ class VelocitySpec:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ManoeuvreSpec:
+    """One intruder manoeuvre: from sim time ``t_s`` for ``duration_s`` seconds the target turns
+    at ``turn_rate_dps`` (degrees per second, positive = clockwise seen from above, at constant
+    horizontal speed; the new course is kept afterwards) and, if ``climb_mps`` is given, holds
+    that vertical rate (positive up; afterwards the vertical rate it had before comes back)."""
+
+    t_s: float
+    duration_s: float
+    turn_rate_dps: float = 0.0
+    climb_mps: float | None = None
+
+    def __post_init__(self) -> None:
+        _finite("t_s", self.t_s, nonneg=True)
+        _finite("duration_s", self.duration_s, positive=True)
+        _finite("turn_rate_dps", self.turn_rate_dps)
+        if abs(self.turn_rate_dps) > 90.0:
+            raise ConfigError(f"must be within +-90 deg/s, got {self.turn_rate_dps}", key="turn_rate_dps")
+        if self.climb_mps is not None:
+            _finite("climb_mps", self.climb_mps)
+        if self.turn_rate_dps == 0.0 and self.climb_mps is None:
+            raise ConfigError("a manoeuvre needs turn_rate_dps or climb_mps", key="turn_rate_dps")
+
+
+@dataclass(frozen=True, kw_only=True)
 class TrafficSpec:
     """One intruder or obstacle, flying a straight line at constant velocity (the paper's
     assumption: intruders do not manoeuvre). ``position`` is where it is at ``appear_s``
@@ -143,6 +168,7 @@ class TrafficSpec:
     appear_s: float = 0.0
     disappear_s: float | None = None
     emitter_type: int | None = None  # ADS-B only; default LIGHT (1), POINT_OBSTACLE (19) if stationary
+    manoeuvres: tuple[ManoeuvreSpec, ...] = ()  # in time order, not overlapping, from appear_s on
 
     def __post_init__(self) -> None:
         if self.sensor == "adsb" and not 0 < self.id < 2**24:
@@ -157,6 +183,16 @@ class TrafficSpec:
             raise ConfigError(f"must be > appear_s ({self.appear_s}), got {self.disappear_s}", key="disappear_s")
         if self.emitter_type is not None and not 0 <= self.emitter_type <= 19:
             raise ConfigError(f"must be an ADSB_EMITTER_TYPE 0..19, got {self.emitter_type}", key="emitter_type")
+        if self.manoeuvres and self.stationary:
+            raise ConfigError("a stationary obstacle cannot manoeuvre (give it a velocity)", key="manoeuvres")
+        t_free = self.appear_s
+        for j, m in enumerate(self.manoeuvres):
+            if m.t_s < t_free - 1e-9:
+                raise ConfigError(
+                    f"must start at or after {t_free} (appear_s or the end of the previous manoeuvre), got {m.t_s}",
+                    key=f"manoeuvres[{j}].t_s",
+                )
+            t_free = m.t_s + m.duration_s
 
     @property
     def stationary(self) -> bool:
@@ -179,6 +215,7 @@ class SurveillanceSpec:
     altitude_noise_m: float = 0.0  # 1-sigma
     dropout_prob: float = 0.0  # probability that one report is lost
     seed: int = 1
+    latency_s: float = 0.0  # each report is delivered (and time-stamped) this long after its measurement
 
     def __post_init__(self) -> None:
         for name in ("adsb_rate_hz", "radar_rate_hz", "radar_range_m"):
@@ -189,6 +226,9 @@ class SurveillanceSpec:
             _finite(name, getattr(self, name), nonneg=True)
         if not 0.0 <= self.dropout_prob < 1.0:
             raise ConfigError(f"must be in [0, 1), got {self.dropout_prob}", key="dropout_prob")
+        _finite("latency_s", self.latency_s, nonneg=True)
+        if self.latency_s > 30.0:
+            raise ConfigError(f"must be <= 30 s, got {self.latency_s}", key="latency_s")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -228,6 +268,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 __all__ = [
+    "ManoeuvreSpec",
     "MissionPoint",
     "PositionSpec",
     "Scenario",

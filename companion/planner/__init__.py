@@ -97,9 +97,17 @@ class Planner(Protocol):
 
     def decide(self, *, now: float, own: OwnState, tracks: "TrackSet", route: RouteContext) -> Decision: ...
 
+    def reset(self) -> None:
+        """Forget any active plan: the vehicle no longer flies it (the operator's plan changed,
+        or an upload failed and the operator's mission was put back)."""
+        ...
+
 
 class NullPlanner:
     """Strategy ``none``: reports no threats and never avoids (the unprotected baseline)."""
+
+    def reset(self) -> None:
+        pass
 
     def decide(self, *, now: float, own: OwnState, tracks: "TrackSet", route: RouteContext) -> Decision:
         return Decision(action="none", plan=None, threats=(), level=ThreatLevel.NONE)

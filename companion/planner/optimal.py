@@ -347,6 +347,10 @@ class OptimalPlanner:
             return None
         return replace(self.plan, waypoints=self.plan.waypoints[self.plan_next :])
 
+    def reset(self) -> None:
+        """Forget the active plan (see :meth:`companion.planner.Planner.reset`)."""
+        self._reset()
+
     def _reset(self) -> None:
         self.plan, self.plan_next, self.plan_tracks, self.side, self.clear_since = None, 0, (), 0, None
 

@@ -80,6 +80,10 @@ class SeedPlanner:
         self.clear_since: float | None = None
         self.last_rule: RuleDecision | None = None
 
+    def reset(self) -> None:
+        """Forget the active plan (see :meth:`companion.planner.Planner.reset`)."""
+        self.plan, self.primary, self.clear_since = None, None, None
+
     # ---------------------------------------------------------------- geometry (the paper)
     def rule_limits(self, own: OwnState) -> Limits:
         return Limits(

@@ -100,3 +100,43 @@ def test_sigint_mid_avoidance_restores_before_exit(tmp_path: Path) -> None:
     run.sim.popen.wait(timeout=30)
     summary = run.finish()
     assert operator_mission_matches(load_scenario(SCENARIOS / "head_on.yaml"), summary)
+
+
+def test_ground_station_mission_mid_avoidance_becomes_the_plan(tmp_path: Path) -> None:
+    """An operator replacing the mission from a ground station while an avoidance is active:
+    the companion adopts the new mission as the plan, keeps protecting the flight on it, and
+    never "restores" the old one over it."""
+    from companion.geo import GeoOrigin
+
+    from .gcs import Gcs
+
+    scenario = load_scenario(SCENARIOS / "head_on.yaml")
+    origin = GeoOrigin(lat_deg=scenario.origin.lat_deg, lon_deg=scenario.origin.lon_deg,
+                       alt_amsl_m=scenario.origin.alt_amsl_m)
+    new_route = [(0.0, 0.0, 100.0), (2500.0, 0.0, 100.0), (2500.0, 1500.0, 100.0)]
+    run = start_sim(tmp_path, "head_on.yaml", speedup=8.0)
+    run.start_companion()
+    run.wait_event("upload", timeout_s=60)
+    gcs = Gcs(run.port)
+    try:
+        assert gcs.upload(origin, new_route) == 0  # MAV_MISSION_ACCEPTED
+    finally:
+        gcs.close()
+    summary = run.finish()
+    events = run.events()
+    adopted = [e for e in events if e["type"] == "operator_mission"]
+    assert len(adopted) >= 2 and adopted[-1]["items"] == 4, adopted
+    final = [(m["lat_deg"], m["lon_deg"]) for m in summary["final_mission"]][1:]
+    want = [local_to_geodetic_2(origin, n, e) for n, e, _ in new_route]
+    assert len(final) == len(want)
+    for (lat, lon), (wl, wo) in zip(final, want):
+        assert abs(lat - wl) < 2e-6 and abs(lon - wo) < 2e-6
+    assert summary["completed"]
+    assert summary["min_distance_m"] >= RS_M, summary["closest_approach"]
+
+
+def local_to_geodetic_2(origin, north_m: float, east_m: float) -> tuple[float, float]:  # noqa: ANN001
+    from companion.geo import local_to_geodetic
+
+    lat, lon, _ = local_to_geodetic(origin, north_m, east_m, 0.0)
+    return lat, lon

@@ -1,0 +1,97 @@
+"""The shared decision core: what it asks the harness to put on the vehicle, and how it takes
+the harness's answers (applied, failed), with no sockets and scripted times."""
+
+from __future__ import annotations
+
+from companion.avoidance import AvoidanceCore
+from companion.config import CompanionConfig
+from companion.geo import GeoOrigin, local_to_geodetic
+from companion.model import MissionItem, OwnState, TrafficReport
+
+HOME = GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0)
+
+
+def operator_mission() -> list[MissionItem]:
+    items = [MissionItem(seq=0, lat_deg=HOME.lat_deg, lon_deg=HOME.lon_deg, alt_m=488.0, frame=0)]
+    for k, (n, e) in enumerate([(0.0, 0.0), (4000.0, 0.0)], start=1):
+        lat, lon, _ = local_to_geodetic(HOME, n, e, 100.0)
+        items.append(MissionItem(seq=k, lat_deg=lat, lon_deg=lon, alt_m=100.0))
+    return items
+
+
+def own_at(t: float) -> OwnState:
+    return OwnState(t_s=t, north_m=20.0 * t, east_m=0.0, alt_m=100.0, v_north_mps=20.0, v_east_mps=0.0)
+
+
+def intruder(t: float) -> TrafficReport:
+    return TrafficReport(t_s=t, source="adsb", track_id=0xA1B2C3, north_m=3000.0 - 40.0 * t, east_m=10.0,
+                         alt_m=100.0, v_north_mps=-40.0)
+
+
+def core() -> AvoidanceCore:
+    c = AvoidanceCore(CompanionConfig(), home=HOME, flavour="ardupilot")
+    c.set_operator_mission(operator_mission())
+    return c
+
+
+def first_change(c: AvoidanceCore, t0: float = 0.0):  # noqa: ANN201
+    for k in range(60):
+        t = t0 + 0.5 * k
+        c.on_report(intruder(t), t, own_at(t))
+        r = c.cycle(t, own_at(t), vehicle_current_seq=2)
+        if r.change is not None:
+            return t, r
+    raise AssertionError("no avoidance requested")
+
+
+def test_head_on_threat_asks_for_a_spliced_avoidance_mission() -> None:
+    c = core()
+    t, r = first_change(c)
+    assert r.change.kind == "avoid"
+    items = r.change.items
+    assert items[0].seq == 0 and items[0].frame == 0  # ArduPilot home kept at seq 0
+    assert [i.seq for i in items] == list(range(len(items)))
+    assert len(items) > len(operator_mission())
+    assert r.change.current_seq == 2  # the first inserted item
+    kinds = [e["type"] for e in r.events]
+    assert "threat" in kinds and "manoeuvre" in kinds
+    assert c.active is None  # nothing is active until the harness says it was applied
+
+
+def test_applied_then_restore_hands_back_the_operator_mission() -> None:
+    c = core()
+    t, r = first_change(c)
+    ev = c.applied(r.change, t + 0.3)
+    assert ev["type"] == "upload" and c.active is r.change.spliced
+    restore = c.restore_now(vehicle_current_seq=r.change.current_seq + 1)
+    assert restore is not None and restore.kind == "restore"
+    assert [(i.lat_deg, i.lon_deg) for i in restore.items] == [(i.lat_deg, i.lon_deg) for i in operator_mission()]
+    ev = c.applied(restore, t + 1.0)
+    assert ev["type"] == "restore" and c.active is None
+
+
+def test_failed_upload_with_operator_mission_back_replans_from_scratch() -> None:
+    c = core()
+    t, r = first_change(c)
+    ev = c.failed(r.change, t + 2.0, "timeout", operator_mission_on_vehicle=True)
+    assert ev["type"] == "error" and c.active is None and c.wanted is None
+    # The planner forgot its plan, so the next cycle asks for the avoidance again instead of
+    # believing it is already being flown.
+    t2 = t + 2.5
+    c.on_report(intruder(t2), t2, own_at(t2))
+    again = c.cycle(t2, own_at(t2), vehicle_current_seq=2)
+    assert again.change is not None and again.change.kind == "avoid"
+
+
+def test_new_operator_mission_ends_the_avoidance_bookkeeping() -> None:
+    c = core()
+    t, r = first_change(c)
+    c.applied(r.change, t + 0.3)
+    c.set_operator_mission(operator_mission()[:2] + [operator_mission()[2].with_seq(2)])
+    assert c.active is None and c.restore_now(2) is None
+
+
+def test_no_mission_no_decision() -> None:
+    c = AvoidanceCore(CompanionConfig(), home=HOME)
+    r = c.cycle(0.0, own_at(0.0), vehicle_current_seq=1)
+    assert r.decision is None and r.change is None
