@@ -65,9 +65,18 @@ def render_png(path: str | Path, data: PlotInput, *, dpi: int = 110) -> Path:
     ).reshape(-1, 3)
     ca = data.closest_approach or {}
 
-    fig, (ax_top, ax_alt) = plt.subplots(
-        2, 1, figsize=(9.0, 10.0), gridspec_kw={"height_ratios": [2.2, 1.0]}
-    )
+    # Lay the top view out to the route's shape: a long north-south route goes beside the
+    # altitude profile, a wide one above it.
+    pts0 = np.vstack([own[:, 1:3]] + ([route[:, :2]] if len(route) else []))
+    span_n, span_e = np.ptp(pts0, axis=0) + 2.0 * max(3.0 * data.safety_radius_m, 400.0)
+    if span_n > 1.3 * span_e:
+        fig, (ax_top, ax_alt) = plt.subplots(
+            1, 2, figsize=(13.0, 8.0), gridspec_kw={"width_ratios": [max(0.45, span_e / span_n) * 1.6, 1.6]}
+        )
+    else:
+        fig, (ax_top, ax_alt) = plt.subplots(
+            2, 1, figsize=(9.0, 10.0), gridspec_kw={"height_ratios": [2.2, 1.0]}
+        )
     fig.suptitle(data.title)
 
     # Top view: east to the right, north up (a map).
@@ -137,13 +146,25 @@ def render_png(path: str | Path, data: PlotInput, *, dpi: int = 110) -> Path:
         ax_alt.fill_between(own[:, 0], own[:, 3] - data.safety_half_height_m,
                             own[:, 3] + data.safety_half_height_m, color="tab:blue", alpha=0.1,
                             label="safety volume (vertical)")
+    # Each traffic's altitude at its closest approach, with the safety extent above and below
+    # it: the own altitude line must pass outside the bar or far away horizontally.
+    v_extent = data.safety_half_height_m or data.safety_radius_m
+    marked = False
     for tid, c in ca.items():
-        ax_alt.axvline(float(c["t_s"]), color="tab:purple", ls=":", lw=0.8)
+        if tid not in traffic:
+            continue
+        s = traffic[tid]
+        t = float(c["t_s"])
+        alt = float(s[int(np.argmin(np.abs(s[:, 0] - t))), 3])
+        ax_alt.errorbar([t], [alt], yerr=[[v_extent], [v_extent]], fmt="o", ms=3, color="tab:purple",
+                        elinewidth=0.8, capsize=2, alpha=0.7,
+                        label=None if marked else "traffic at closest approach (+- safety extent)")
+        marked = True
     ax_alt.set_xlabel("time (s)")
     ax_alt.set_ylabel("altitude (m)")
     ax_alt.grid(True, alpha=0.3)
     ax_alt.legend(loc="best", fontsize=8)
-    ax_alt.set_title("altitude profile (red: intruders; dotted: times of closest approach)", fontsize=9)
+    ax_alt.set_title("altitude profile (red: moving traffic)", fontsize=9)
 
     fig.tight_layout()
     out = Path(path)

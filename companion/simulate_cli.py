@@ -36,6 +36,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--truth", metavar="FILE", help="write the ground-truth log (JSON lines, 10 Hz)")
     parser.add_argument("--events", metavar="FILE", default=argparse.SUPPRESS,
                         help="write the companion's decisions (JSON lines)")
+    parser.add_argument("--plot", metavar="PNG", help="draw the run (top view + altitude profile) to PNG")
     parser.add_argument("--flavour", choices=("ardupilot", "px4"), default="ardupilot",
                         help="autopilot mission semantics to emulate (default ardupilot)")
     parser.add_argument("--transfer-delay-s", type=float, default=None, metavar="S",
@@ -123,13 +124,14 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(getattr(args, "config", None))
     scenario = load_scenario(args.scenario)
     events_path = getattr(args, "events", None) or cfg.logging.events_file
-    for path, flag in ((args.summary, "--summary"), (args.truth, "--truth"), (events_path, "--events")):
+    for path, flag in ((args.summary, "--summary"), (args.truth, "--truth"), (events_path, "--events"),
+                       (args.plot, "--plot")):
         _check_writable(path, flag)
     delay = DEFAULT_TRANSFER_DELAY_S if args.transfer_delay_s is None else args.transfer_delay_s
     if not (delay >= 0 and delay < 60):
         raise ConfigError(f"must be in [0, 60) seconds, got {delay}", source="--transfer-delay-s")
     result = run_scenario(scenario, cfg, args.strategy, flavour=args.flavour, transfer_delay_s=delay,
-                          record_truth=args.truth is not None)
+                          record_truth=args.truth is not None or args.plot is not None)
     try:
         if args.summary:
             write_json(args.summary, result.summary)
@@ -142,6 +144,20 @@ def run(args: argparse.Namespace) -> int:
         return 1
     for line in report_lines(result.summary, result.events):
         print(line)
+    if args.plot:
+        from companion.plot import PlotInput, render_png, waypoints_from_events
+
+        strategy = result.summary.get("strategy", "?")
+        render_png(args.plot, PlotInput(
+            title=f"{scenario.name}: strategy {strategy}, fast-time simulation",
+            truth_rows=result.truth_rows,
+            route=[{"north_m": w.north_m, "east_m": w.east_m, "alt_m": w.alt_m} for w in scenario.mission],
+            avoidance_waypoints=waypoints_from_events(result.events),
+            closest_approach=result.summary.get("closest_approach"),
+            safety_radius_m=cfg.safety.radius_m,
+            safety_half_height_m=cfg.safety.height_m if cfg.safety.volume == "cylinder" else None,
+        ))
+        print(f"  plot: {args.plot}")
     return 0
 
 

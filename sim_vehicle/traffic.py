@@ -14,6 +14,18 @@ the caller's step size or call pattern: runs repeat exactly.
 
 Radar reports carry position only (``velocity_valid=False``); ADS-B reports carry the true
 velocity (ADS-B broadcasts its own GNSS velocity; no velocity noise is modelled).
+
+Optional extensions (scenario fields, absent = the behaviour above):
+
+- ``traffic[].manoeuvres``: piecewise motion. Between manoeuvres a target flies straight at
+  constant velocity; during one it turns at a constant rate (constant horizontal speed, exact
+  circular arc) and/or holds a given vertical rate. Positions and velocities are exact at any
+  time (no integration).
+- ``surveillance.latency_s``: a report that falls due at ``t`` (the schedule above) describes
+  the target as it was at ``t - latency_s`` and is stamped ``t``: the receiving side stamps a
+  report on arrival (ADSB_VEHICLE carries no time of applicability), so the position is stale
+  by the latency without anyone knowing it. ``appear_s``/``disappear_s`` apply to the
+  measurement time.
 """
 
 from __future__ import annotations
@@ -25,6 +37,10 @@ from numpy.typing import NDArray
 
 from companion.model import TrafficReport
 from sim_vehicle.scenario import Scenario, TrafficSpec
+
+# One constant-rate piece of a manoeuvring target's motion:
+# (t_start_s, pos_ned (3,), horizontal velocity (vn, ve), turn rate rad/s (clockwise), down rate m/s)
+_Piece = tuple[float, NDArray[np.float64], tuple[float, float], float, float]
 
 _SENSOR_CODE = {"adsb": 0, "radar": 1}
 _EPS_S = 1e-6
@@ -57,6 +73,57 @@ class TrafficModel:
         )
         # Golden-ratio spread of report phases over one period.
         self._phase = np.array([((i * 0.6180339887) % 1.0) for i in range(n)], dtype=float) * self._period
+        # Fast paths (same results): a presence mask that never changes after t = 0, and no
+        # random draws when they cannot change a report (no noise, no dropout).
+        self._always_present = bool(np.all(self._appear <= 0.0) and np.all(np.isinf(self._disappear)))
+        self._all_true = np.ones(n, dtype=bool)
+        self._draws_matter = surv.position_noise_m > 0 or surv.altitude_noise_m > 0 or surv.dropout_prob > 0
+        self._pieces: dict[int, list[_Piece]] = {
+            i: self._build_pieces(i, spec) for i, spec in enumerate(self.specs) if spec.manoeuvres
+        }
+
+    def _build_pieces(self, i: int, spec: TrafficSpec) -> list[_Piece]:
+        """Constant-rate pieces of target ``i``'s motion from ``appear_s`` on."""
+        t = float(self._appear[i])
+        pos = self._p0[i].copy()
+        vn, ve, vd = (float(x) for x in self._v[i])
+        pieces: list[_Piece] = []
+        for m in spec.manoeuvres:
+            if m.t_s > t:
+                pieces.append((t, pos, (vn, ve), 0.0, vd))
+                pos, (vn, ve) = _advance(pos, (vn, ve), 0.0, vd, m.t_s - t)
+                t = m.t_s
+            rate = math.radians(m.turn_rate_dps)
+            vd_m = -m.climb_mps if m.climb_mps is not None else vd
+            pieces.append((t, pos, (vn, ve), rate, vd_m))
+            pos, (vn, ve) = _advance(pos, (vn, ve), rate, vd_m, m.duration_s)
+            t = m.t_s + m.duration_s
+        pieces.append((t, pos, (vn, ve), 0.0, vd))
+        return pieces
+
+    def _state_piecewise(self, i: int, t_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        pieces = self._pieces[i]
+        k = len(pieces) - 1
+        while k > 0 and pieces[k][0] > t_s:
+            k -= 1
+        t0, pos, vh, rate, vd = pieces[k]
+        p, (vn, ve) = _advance(pos, vh, rate, vd, t_s - t0)
+        return p, np.array([vn, ve, vd])
+
+    def state(self, i: int, t_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """True position ``(3,)`` and velocity ``(3,)`` NED of target index ``i`` at ``t_s``."""
+        if i in self._pieces:
+            return self._state_piecewise(i, t_s)
+        return self._p0[i] + self._v[i] * (t_s - self._appear[i]), self._v[i]
+
+    def velocities_all(self, t_s: float) -> NDArray[np.float64]:
+        """``(n, 3)`` NED velocities of every target at ``t_s``."""
+        if not self._pieces:
+            return self._v
+        v = self._v.copy()
+        for i in self._pieces:
+            v[i] = self._state_piecewise(i, t_s)[1]
+        return v
 
     @property
     def count(self) -> int:
@@ -64,23 +131,29 @@ class TrafficModel:
 
     def present(self, t_s: float) -> NDArray[np.bool_]:
         """``(n,)`` mask of targets that exist at ``t_s``."""
+        if self._always_present and t_s >= 0.0:
+            return self._all_true
         return (self._appear <= t_s) & (t_s < self._disappear)
 
     def positions_all(self, t_s: float) -> NDArray[np.float64]:
         """``(n, 3)`` NED positions of every target at ``t_s`` (absent ones extrapolated)."""
-        return self._p0 + self._v * (t_s - self._appear)[:, None]
+        pos = self._p0 + self._v * (t_s - self._appear)[:, None]
+        for i in self._pieces:
+            pos[i] = self._state_piecewise(i, t_s)[0]
+        return pos
 
     def truth(self, t_s: float) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
         """True state of the targets present at ``t_s``: ids ``(m,)``, positions ``(m, 3)`` and
         velocities ``(m, 3)`` (NED, metres and metres per second)."""
         mask = self.present(t_s)
-        return self.ids[mask], self.positions_all(t_s)[mask], self._v[mask]
+        return self.ids[mask], self.positions_all(t_s)[mask], self.velocities_all(t_s)[mask]
 
     def reports(self, t_prev_s: float, t_s: float, own_pos_ned: NDArray[np.float64] | None = None) -> list[TrafficReport]:
         """Reports due in ``(t_prev_s, t_s]``, in time order. ``own_pos_ned`` (3,) is the vehicle
         position, needed for the radar range gate (None: no radar reports)."""
         out: list[TrafficReport] = []
         surv = self.scenario.surveillance
+        latency = surv.latency_s
         if t_s <= t_prev_s:
             return out
         for i, spec in enumerate(self.specs):
@@ -92,20 +165,23 @@ class TrafficModel:
             k_last = math.floor((t_s + _EPS_S - phase) / period)
             for k in range(max(k_first, 0), k_last + 1):
                 t_rep = phase + k * period
-                if not (self._appear[i] <= t_rep < self._disappear[i]):
+                t_meas = t_rep - latency
+                if not (self._appear[i] <= t_meas < self._disappear[i]):
                     continue
-                pos = self._p0[i] + self._v[i] * (t_rep - self._appear[i])
+                pos, v = self.state(i, t_meas)
                 if spec.sensor == "radar":
                     if own_pos_ned is None or float(np.linalg.norm(pos - own_pos_ned)) > surv.radar_range_m:
                         continue
-                rng = np.random.default_rng([surv.seed, i, _SENSOR_CODE[spec.sensor], k])
-                u, zn, ze, zd = rng.random(), rng.standard_normal(), rng.standard_normal(), rng.standard_normal()
-                if u < surv.dropout_prob:
-                    continue
-                north = float(pos[0] + surv.position_noise_m * zn)
-                east = float(pos[1] + surv.position_noise_m * ze)
-                alt = float(-pos[2] + surv.altitude_noise_m * zd)
-                v = self._v[i]
+                if self._draws_matter:
+                    rng = np.random.default_rng([surv.seed, i, _SENSOR_CODE[spec.sensor], k])
+                    u, zn, ze, zd = rng.random(), rng.standard_normal(), rng.standard_normal(), rng.standard_normal()
+                    if u < surv.dropout_prob:
+                        continue
+                    north = float(pos[0] + surv.position_noise_m * zn)
+                    east = float(pos[1] + surv.position_noise_m * ze)
+                    alt = float(-pos[2] + surv.altitude_noise_m * zd)
+                else:
+                    north, east, alt = float(pos[0]), float(pos[1]), float(-pos[2])
                 is_adsb = spec.sensor == "adsb"
                 out.append(
                     TrafficReport(
@@ -127,3 +203,18 @@ class TrafficModel:
                 )
         out.sort(key=lambda r: r.t_s)
         return out
+
+
+def _advance(
+    pos: NDArray[np.float64], v_h: tuple[float, float], rate_rad_s: float, v_down_mps: float, dt_s: float
+) -> tuple[NDArray[np.float64], tuple[float, float]]:
+    """Position ``(3,)`` NED and horizontal velocity after ``dt_s`` of a constant-rate turn
+    (``rate_rad_s`` clockwise, constant speed; 0 = straight) with a constant down rate."""
+    vn, ve = v_h
+    if rate_rad_s == 0.0:
+        return pos + np.array([vn * dt_s, ve * dt_s, v_down_mps * dt_s]), (vn, ve)
+    c, s = math.cos(rate_rad_s * dt_s), math.sin(rate_rad_s * dt_s)
+    # v(t) = R(rate t) v0 with heading measured clockwise from north; integrate exactly.
+    dn = (vn * s - ve * (1.0 - c)) / rate_rad_s
+    de = (ve * s + vn * (1.0 - c)) / rate_rad_s
+    return pos + np.array([dn, de, v_down_mps * dt_s]), (vn * c - ve * s, ve * c + vn * s)

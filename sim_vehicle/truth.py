@@ -14,6 +14,13 @@ Definitions used in the summary:
 - ``path_length_m``: the 3-D length of the flown path.
 - ``nominal_path_length_m``: the 3-D length of the scenario's planned route, from the start
   position through the scenario mission's waypoints in order.
+
+Optional (``vertical_gates_m``, default none; the summary is unchanged without it):
+``gated_closest_approach`` is a list with one entry per gate ``g``: ``{"vertical_gate_m": g,
+"horizontal_m": {id: h}}`` where ``h`` is the smallest horizontal distance to the target over the
+steps at which the vertical distance was at most ``g`` (null if never). A cylinder of radius
+``r`` and half-height ``g`` (e.g. an NMAC, 152.4 m / 30.5 m) was penetrated exactly when
+``h < r``; the 3-D closest approach cannot tell that.
 """
 
 from __future__ import annotations
@@ -39,9 +46,10 @@ def nominal_path_length_m(scenario: Scenario) -> float:
 class TruthRecorder:
     """Accumulates truth rows (at :data:`LOG_PERIOD_S`) and per-target closest approaches."""
 
-    def __init__(self, scenario: Scenario, *, keep_rows: bool = True) -> None:
+    def __init__(self, scenario: Scenario, *, keep_rows: bool = True, vertical_gates_m: tuple[float, ...] = ()) -> None:
         self.scenario = scenario
         self.keep_rows = keep_rows
+        self.vertical_gates_m = tuple(float(g) for g in vertical_gates_m)
         self.rows: list[dict[str, Any]] = []
         self._next_log_t = 0.0
         # Per-target minima, indexed by position in the sorted id list (vectorised update).
@@ -51,6 +59,8 @@ class TruthRecorder:
         self._best_h = np.full(n, np.nan)
         self._best_v = np.full(n, np.nan)
         self._best_t = np.full(n, np.nan)
+        self._best_gated = np.full((len(self.vertical_gates_m), n), np.inf)
+        self._gates_col = np.array(self.vertical_gates_m, dtype=float)[:, None]
         self._path_m = 0.0
         self._last_pos: tuple[float, float, float] | None = None
         self.t_s = 0.0
@@ -61,9 +71,12 @@ class TruthRecorder:
         mission_seq: int,
         ids: NDArray[np.int64],
         pos_ned: NDArray[np.float64],
+        index: NDArray[np.intp] | None = None,
     ) -> None:
         """Feed one integration step: the vehicle state, the current mission seq and the true
-        positions ``(m, 3)`` NED of the ``(m,)`` targets present at ``state.t_s``."""
+        positions ``(m, 3)`` NED of the ``(m,)`` targets present at ``state.t_s``. ``index``:
+        the targets' positions in :meth:`index_of` order, if the caller has them (saves the
+        lookup on every step; must equal ``index_of(ids)``)."""
         t = state.t_s
         self.t_s = t
         here = (state.north_m, state.east_m, state.alt_m)
@@ -76,7 +89,7 @@ class TruthRecorder:
             horiz = np.hypot(d[:, 0], d[:, 1])
             vert = np.abs(d[:, 2])
             dist = np.hypot(horiz, vert)
-            idx = self._index_of(ids)
+            idx = self._index_of(ids) if index is None else index
             better = dist < self._best_d[idx]
             if better.any():
                 k = idx[better]
@@ -84,6 +97,9 @@ class TruthRecorder:
                 self._best_h[k] = horiz[better]
                 self._best_v[k] = vert[better]
                 self._best_t[k] = t
+            if self.vertical_gates_m:
+                gated = np.where(vert[None, :] <= self._gates_col, horiz[None, :], np.inf)
+                self._best_gated[:, idx] = np.minimum(self._best_gated[:, idx], gated)
         if self.keep_rows and t >= self._next_log_t - 1e-9:
             self._next_log_t += LOG_PERIOD_S
             if self._next_log_t <= t:  # a caller skipped ahead: resynchronise
@@ -110,6 +126,10 @@ class TruthRecorder:
                     "mission_seq": int(mission_seq),
                 }
             )
+
+    def index_of(self, ids: NDArray[np.int64]) -> NDArray[np.intp]:
+        """Positions of ``ids`` in the recorder's per-target arrays (ValueError if unknown)."""
+        return self._index_of(np.asarray(ids, dtype=np.int64))
 
     def _index_of(self, ids: NDArray[np.int64]) -> NDArray[np.intp]:
         idx = np.searchsorted(self._ids, ids)
@@ -144,7 +164,7 @@ class TruthRecorder:
         self, *, completed: bool, mission_uploads: int, final_mission: list[dict[str, Any]]
     ) -> dict[str, Any]:
         """The ``--summary`` object (DESIGN.md section 5)."""
-        return {
+        out = {
             "scenario": self.scenario.name,
             "sim_time_s": round(self.t_s, 3),
             "completed": bool(completed),
@@ -155,3 +175,15 @@ class TruthRecorder:
             "path_length_m": round(self._path_m, 3),
             "nominal_path_length_m": round(nominal_path_length_m(self.scenario), 3),
         }
+        if self.vertical_gates_m:
+            out["gated_closest_approach"] = [
+                {
+                    "vertical_gate_m": g,
+                    "horizontal_m": {
+                        str(int(tid)): (round(float(self._best_gated[k, j]), 3) if math.isfinite(self._best_gated[k, j]) else None)
+                        for j, tid in enumerate(self._ids)
+                    },
+                }
+                for k, g in enumerate(self.vertical_gates_m)
+            ]
+        return out

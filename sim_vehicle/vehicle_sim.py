@@ -90,7 +90,8 @@ class _Nav:
 class VehicleSim:
     """Pure simulated vehicle; see the module doc. ``flavour`` is ``ardupilot`` or ``px4``."""
 
-    def __init__(self, scenario: Scenario, flavour: Flavour = "ardupilot", *, keep_truth_rows: bool = True) -> None:
+    def __init__(self, scenario: Scenario, flavour: Flavour = "ardupilot", *, keep_truth_rows: bool = True,
+                 truth_vertical_gates_m: tuple[float, ...] = ()) -> None:
         self.scenario = scenario
         self.flavour: Flavour = flavour
         self.origin: GeoOrigin = scenario.origin
@@ -102,7 +103,8 @@ class VehicleSim:
             heading_rad=math.radians(s.heading_deg) % (2 * math.pi), speed_mps=speed0,
         )
         self.traffic = TrafficModel(scenario)
-        self.truth = TruthRecorder(scenario, keep_rows=keep_truth_rows)
+        self.truth = TruthRecorder(scenario, keep_rows=keep_truth_rows, vertical_gates_m=truth_vertical_gates_m)
+        self._truth_index = self.truth.index_of(self.traffic.ids)  # spec order -> recorder slots
         self.store = MissionStore(scenario.origin, flavour, scenario_mission_items(scenario, flavour))
         self.mode = "AUTO"
         self.armed = True
@@ -138,8 +140,16 @@ class VehicleSim:
         self._record_truth()
 
     def _record_truth(self) -> None:
-        ids, pos, _ = self.traffic.truth(self.state.t_s)
-        self.truth.record(self.state, self.store.current_seq, ids, pos)
+        # Same as traffic.truth(t) + truth.record(...), without re-deriving the slot of every
+        # target on every 50 Hz step (the profile's largest single cost).
+        t = self.state.t_s
+        tr = self.traffic
+        mask = tr.present(t)
+        pos = tr.positions_all(t)
+        if mask is tr._all_true:
+            self.truth.record(self.state, self.store.current_seq, tr.ids, pos, index=self._truth_index)
+        else:
+            self.truth.record(self.state, self.store.current_seq, tr.ids[mask], pos[mask], index=self._truth_index[mask])
 
     def finished(self, linger_s: float) -> bool:
         """True once the scenario's duration has passed, or ``linger_s`` after completion."""
