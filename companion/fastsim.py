@@ -111,14 +111,16 @@ class _Loop:
     """State of one closed-loop run: the sim, the shared decision core, and the pending change."""
 
     def __init__(self, scenario: Any, cfg: CompanionConfig, strategy: str | None, *, flavour: str,
-                 transfer_delay_s: float, record_truth: bool, planner: Planner | None) -> None:
+                 transfer_delay_s: float, record_truth: bool, planner: Planner | None,
+                 truth_vertical_gates_m: tuple[float, ...] = ()) -> None:
         from sim_vehicle.vehicle_sim import VehicleSim
 
         self.scenario = scenario
         self.cfg = effective_config(cfg, scenario)
         self.flavour = flavour
         self.delay = transfer_delay_s
-        self.sim = VehicleSim(scenario, flavour=flavour, keep_truth_rows=record_truth)
+        self.sim = VehicleSim(scenario, flavour=flavour, keep_truth_rows=record_truth,
+                              truth_vertical_gates_m=truth_vertical_gates_m)
         self.core = AvoidanceCore(self.cfg, home=scenario.origin, flavour=flavour,
                                   strategy=strategy, planner=planner)
         self.strategy = self.core.strategy
@@ -201,6 +203,7 @@ def run_scenario(
     transfer_delay_s: float = DEFAULT_TRANSFER_DELAY_S,
     record_truth: bool = True,
     planner: Planner | None = None,
+    truth_vertical_gates_m: tuple[float, ...] = (),
 ) -> FastSimResult:
     """Fly ``scenario`` (a ``sim_vehicle.scenario.Scenario``) in fast time with the companion's
     core in the loop. ``strategy``: ``seed`` | ``optimal`` | ``none`` (None: the config's).
@@ -208,11 +211,15 @@ def run_scenario(
     ``record_truth`` False skips the truth rows (faster; the summary is unchanged).
     ``planner``: use this planner object instead of ``make_planner(cfg, strategy)`` (tests,
     experiments); it is driven exactly like the built-in ones.
+    ``truth_vertical_gates_m``: adds ``gated_closest_approach`` to the summary (see
+    ``sim_vehicle.truth``: the smallest horizontal distance while within each vertical gate,
+    which tells whether a cylinder such as the NMAC volume was penetrated).
     Deterministic: the same inputs give the same result."""
     if transfer_delay_s < 0 or not math.isfinite(transfer_delay_s):
         raise ValueError(f"transfer_delay_s must be a finite number >= 0, got {transfer_delay_s}")
     loop = _Loop(scenario, cfg or CompanionConfig(), strategy, flavour=flavour,
-                 transfer_delay_s=transfer_delay_s, record_truth=record_truth, planner=planner)
+                 transfer_delay_s=transfer_delay_s, record_truth=record_truth, planner=planner,
+                 truth_vertical_gates_m=tuple(truth_vertical_gates_m))
     return loop.run()
 
 

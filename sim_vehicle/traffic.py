@@ -76,7 +76,7 @@ class TrafficModel:
         # Fast paths (same results): a presence mask that never changes after t = 0, and no
         # random draws when they cannot change a report (no noise, no dropout).
         self._always_present = bool(np.all(self._appear <= 0.0) and np.all(np.isinf(self._disappear)))
-        self._all_true = np.ones(n, dtype=bool)
+        self.all_present = np.ones(n, dtype=bool)  # returned by present() while every target exists
         self._draws_matter = surv.position_noise_m > 0 or surv.altitude_noise_m > 0 or surv.dropout_prob > 0
         self._pieces: dict[int, list[_Piece]] = {
             i: self._build_pieces(i, spec) for i, spec in enumerate(self.specs) if spec.manoeuvres
@@ -132,7 +132,7 @@ class TrafficModel:
     def present(self, t_s: float) -> NDArray[np.bool_]:
         """``(n,)`` mask of targets that exist at ``t_s``."""
         if self._always_present and t_s >= 0.0:
-            return self._all_true
+            return self.all_present
         return (self._appear <= t_s) & (t_s < self._disappear)
 
     def positions_all(self, t_s: float) -> NDArray[np.float64]:

@@ -146,7 +146,7 @@ class VehicleSim:
         tr = self.traffic
         mask = tr.present(t)
         pos = tr.positions_all(t)
-        if mask is tr._all_true:
+        if mask is tr.all_present:
             self.truth.record(self.state, self.store.current_seq, tr.ids, pos, index=self._truth_index)
         else:
             self.truth.record(self.state, self.store.current_seq, tr.ids[mask], pos[mask], index=self._truth_index[mask])

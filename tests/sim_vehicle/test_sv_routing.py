@@ -23,8 +23,8 @@ COMPANION = (1, 196)
 GCS = (255, 190)
 
 
-def _msg(type_: str, src: tuple[int, int], **fields: Any) -> Msg:
-    return Msg(type=type_, fields=fields, src_system=src[0], src_component=src[1])
+def _msg(type_: str, sender: tuple[int, int], **fields: Any) -> Msg:
+    return Msg(type=type_, fields=fields, src_system=sender[0], src_component=sender[1])
 
 
 # --------------------------------------------------------------------------- Router (pure)

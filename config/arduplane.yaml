@@ -1,0 +1,53 @@
+# Companion preset for ArduPlane (fixed wing), 4.3 or later. Load with:
+#   companion --config config/arduplane.yaml --connect URL
+# Every key not listed keeps its default (config/companion.yaml). Speeds must match the
+# airframe: copy AIRSPEED_MIN / AIRSPEED_CRUISE / AIRSPEED_MAX (ARSPD_FBW_MIN, TRIM_ARSPD_CM,
+# ARSPD_FBW_MAX before 4.5) into the vehicle keys. Autopilot parameters: docs/deployment.md.
+
+mavlink:
+  # TELEM2 (SERIAL2_PROTOCOL 2, SERIAL2_BAUD 921); udpin:0.0.0.0:14550 over a network;
+  # tcp:127.0.0.1:5760 against SITL.
+  connect: "/dev/serial0,921600"
+  system_id: 1                # = SYSID_THISMAV
+  component_id: 196           # MAV_COMP_ID_OBSTACLE_AVOIDANCE
+  target_system: 1
+  heartbeat_timeout_s: 3.0
+
+safety:
+  volume: cylinder            # separate horizontal and vertical separation, like NMAC / well clear
+  radius_m: 250.0             # a plane turns wide and closes fast: more than the copter's 200 m
+  height_m: 50.0
+  horizontal_margin_m: 20.0
+  vertical_margin_m: 15.0     # pressure (ADS-B) vs GPS/baro altitude
+  lookahead_s: 60.0
+
+vehicle:
+  type: fixed_wing
+  cruise_speed_mps: 18.0      # AIRSPEED_CRUISE
+  min_speed_mps: 12.0         # AIRSPEED_MIN: never plan below it (stall margin)
+  max_speed_mps: 25.0         # AIRSPEED_MAX
+  max_bank_deg: 35.0          # planned turns at 35 deg, inside ROLL_LIMIT_DEG/LIM_ROLL_CD 45 deg: room for wind
+  max_climb_mps: 4.0          # TECS_CLMB_MAX 5 m/s, less a margin
+  max_descent_mps: 4.0        # TECS_SINK_MAX 5 m/s, less a margin
+  min_alt_m: 40.0
+  max_alt_m: 120.0            # set to your authorisation
+  acceptance_radius_m: 50.0   # WP_RADIUS: set it to 50 m (stock 90 m cuts avoidance legs short)
+
+planner:
+  strategy: optimal
+  cycle_hz: 2.0
+  margin_m: 30.0              # L1/TECS path-following error, a few tens of metres in wind
+
+tracking:
+  stale_after_s: 3.0
+  drop_after_s: 10.0
+  own_icao: null              # ADSB_ICAO_ID if this aircraft carries a transponder
+
+mission:
+  state_file: companion-state.json  # relative to the working directory (a volume in the container)
+  step_timeout_s: 1.5
+  max_retries: 5
+  verify_uploads: true        # non-atomic uploads: always read back
+
+logging:
+  level: INFO
