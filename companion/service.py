@@ -59,8 +59,9 @@ from companion.mission_protocol import (
     MissionError,
     UploadAndVerify,
 )
-from companion.model import MissionItem, OwnState, ThreatLevel, TrafficReport
+from companion.model import MissionItem, OwnState, ThreatLevel
 from companion.state_file import AvoidanceState, StateFileError, quarantine, read_state, write_state
+from companion.traffic_reports import Refused, adsb_to_report, radar_to_report
 from companion.vehicle_clock import VehicleClock
 from companion.vehicle_link import VehicleLink, run_transfer, timing_from_config
 from companion.vehicle_state import LinkEvent, VehicleInfo
@@ -74,12 +75,6 @@ MSG_GLOBAL_POSITION_INT = 33
 MSG_MISSION_CURRENT = 42
 MSG_HOME_POSITION = 242
 MSG_ADSB_VEHICLE = 246
-MAV_FRAME_LOCAL_NED = 1
-ADSB_FLAGS_VALID_COORDS = 0x01
-ADSB_FLAGS_VALID_ALTITUDE = 0x02
-ADSB_FLAGS_VALID_HEADING = 0x04
-ADSB_FLAGS_VALID_VELOCITY = 0x08
-ADSB_EMITTER_TYPE_POINT_OBSTACLE = 19
 MAV_COLLISION_SRC_ADSB = 0
 MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT = 1
 MAV_COLLISION_ACTION_REPORT = 1
@@ -396,9 +391,15 @@ class CompanionService:
     def _on_traffic(self, msg: AdsbVehicle | ObstacleDistance3d, now: float) -> None:
         if self.home is None or self.core is None:
             return
-        report = self._to_report(msg, now)
-        if report is None:
+        if isinstance(msg, AdsbVehicle):
+            self.counters.adsb_reports += 1
+            report = adsb_to_report(msg, self.home, now)
+        else:
+            self.counters.radar_reports += 1
+            report = radar_to_report(msg, now)
+        if isinstance(report, Refused):
             self.counters.rejected_reports += 1
+            self.counters.extra[report.reason] = self.counters.extra.get(report.reason, 0) + 1
             return
         known = len(self.core.tracker)
         accepted = self.core.on_report(report, now, self.own)
@@ -406,33 +407,6 @@ class CompanionService:
             self.counters.rejected_reports += 1
         elif len(self.core.tracker) > known:
             self._wake.set()  # a new track: decide now rather than at the next cycle
-
-    def _to_report(self, msg: AdsbVehicle | ObstacleDistance3d, now: float) -> TrafficReport | None:
-        assert self.home is not None
-        if isinstance(msg, AdsbVehicle):
-            self.counters.adsb_reports += 1
-            if not (msg.flags & ADSB_FLAGS_VALID_COORDS) or not (msg.flags & ADSB_FLAGS_VALID_ALTITUDE):
-                return None
-            if not all(math.isfinite(v) for v in (msg.lat_deg, msg.lon_deg, msg.alt_m)) or abs(msg.lat_deg) > 90:
-                return None
-            n, e, alt = geodetic_to_local(self.home, msg.lat_deg, msg.lon_deg, msg.alt_m)
-            vel_ok = bool(msg.flags & ADSB_FLAGS_VALID_VELOCITY) and bool(msg.flags & ADSB_FLAGS_VALID_HEADING)
-            hdg = math.radians(msg.heading_deg)
-            v = msg.hor_velocity_mps if vel_ok else 0.0
-            stationary = msg.emitter_type == ADSB_EMITTER_TYPE_POINT_OBSTACLE
-            return TrafficReport(
-                t_s=now, source="adsb", track_id=int(msg.icao_address), north_m=n, east_m=e, alt_m=alt,
-                v_north_mps=v * math.cos(hdg), v_east_mps=v * math.sin(hdg),
-                v_up_mps=msg.ver_velocity_mps if vel_ok else 0.0,
-                velocity_valid=vel_ok or stationary, callsign=msg.callsign, emitter_type=msg.emitter_type,
-                stationary=stationary,
-            )
-        self.counters.radar_reports += 1
-        if msg.frame != MAV_FRAME_LOCAL_NED:
-            self.counters.unknown_radar_frames += 1
-            return None
-        return TrafficReport(t_s=now, source="radar", track_id=int(msg.obstacle_id), north_m=msg.x_m,
-                             east_m=msg.y_m, alt_m=-msg.z_m, velocity_valid=False)
 
     def _on_mission_current(self, msg: MissionCurrent) -> None:
         self.current_seq = int(msg.seq)

@@ -60,6 +60,8 @@ from companion.vehicle_state import VehicleMonitor
 
 #: A threat not re-reported for this long is dropped from the table (COLLISION comes at 1 Hz).
 THREAT_EXPIRY_S = 3.0
+#: ``--check``: the companion counts as alive if its heartbeat was seen this recently.
+COMPANION_ALIVE_S = 5.0
 #: STATUSTEXT lines kept for the footer.
 TEXT_LINES = 5
 MAV_FRAME_LOCAL_NED = 1
@@ -381,7 +383,7 @@ def render(snap: Snapshot) -> str:
         state = "OK" if snap.link_ok else "LOST"
         lines.append(f"vehicle: {snap.vehicle}  link {state} (heartbeat {_f(snap.vehicle_age_s, '.1f')} s ago)")
     comp = "not seen" if snap.companion_age_s is None else \
-        f"{'online' if snap.companion_age_s < 5.0 else 'SILENT'} (heartbeat {snap.companion_age_s:.1f} s ago)"
+        f"{'online' if snap.companion_age_s < COMPANION_ALIVE_S else 'SILENT'} (heartbeat {snap.companion_age_s:.1f} s ago)"
     lines.append(f"companion: {comp}")
     if snap.own is None:
         lines.append("own: " + ("no position yet" if snap.home_known else "waiting for the home position"))
@@ -404,6 +406,20 @@ def render(snap: Snapshot) -> str:
     return "\n".join(lines) + "\n"
 
 
+def health_problem(snap: Snapshot) -> str | None:
+    """Why ``--check`` fails for this snapshot, or None when the vehicle link is live and the
+    companion's heartbeat is fresh."""
+    if snap.vehicle is None:
+        return f"no autopilot heartbeat on {snap.url}"
+    if not snap.link_ok:
+        return f"autopilot heartbeat lost on {snap.url}"
+    if snap.companion_age_s is None:
+        return f"no companion heartbeat seen on {snap.url}"
+    if snap.companion_age_s >= COMPANION_ALIVE_S:
+        return f"companion heartbeat {snap.companion_age_s:.0f} s old on {snap.url}"
+    return None
+
+
 # --------------------------------------------------------------------------------------------
 # CLI (I/O)
 
@@ -424,6 +440,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="ask the autopilot for position, mission and ADS-B streams on this link "
                              "(ArduCopter sends almost nothing until asked; on the bundled sim the rates are global)")
     parser.add_argument("--plain", action="store_true", help="never clear the screen; print each table after the last")
+    parser.add_argument("--check", action="store_true",
+                        help="health probe: no table; after --count redraw periods (default 3) exit 0 if the "
+                             "vehicle's heartbeat is live and the companion's heartbeat was seen in the last "
+                             f"{COMPANION_ALIVE_S:g} s, else 1 with the reason on stderr")
 
 
 def _check_args(args: argparse.Namespace) -> str | None:
@@ -478,6 +498,7 @@ async def _watch(args: argparse.Namespace, cfg: CompanionConfig, url: str, out: 
     next_ask = loop.time()
     streams_asked = False
     draws = 0
+    count = args.count or (3 if args.check else 0)
     try:
         while not stop.is_set():
             now = loop.time()
@@ -496,14 +517,21 @@ async def _watch(args: argparse.Namespace, cfg: CompanionConfig, url: str, out: 
                                               command=MAV_CMD_SET_MESSAGE_INTERVAL, param1=float(msg_id), param2=1e6 / hz))
                     streams_asked = True
             if now >= next_draw:
-                text = render(board.snapshot(now))
-                out.write(("\x1b[H\x1b[2J" + text) if clear else text + "\n")
-                out.flush()
+                snap = board.snapshot(now)
+                if not args.check:
+                    text = render(snap)
+                    out.write(("\x1b[H\x1b[2J" + text) if clear else text + "\n")
+                    out.flush()
                 draws += 1
                 next_draw += args.interval
                 if next_draw < now:
                     next_draw = now + args.interval
-                if args.count and draws >= args.count:
+                if count and draws >= count:
+                    if args.check:
+                        problem = health_problem(snap)
+                        if problem:
+                            print(f"companion status: unhealthy: {problem}", file=sys.stderr)
+                            return 1
                     break
             timeout = max(0.0, min(next_draw, next_hb if not args.passive else next_draw) - loop.time())
             msg = sub.get_nowait()
