@@ -24,6 +24,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("companion.simulate_cli", "fly a scenario in fast time, in-process (no sockets)"),
     "mission": ("companion.mission_cli", "download, upload or clear a vehicle's mission"),
     "status": ("companion.status_cli", "live table of tracks and threats seen on a link"),
+    "campaign": ("companion.campaign_cli", "seeded encounter campaign on Dask (safety metrics at scale)"),
 }
 
 
