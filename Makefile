@@ -23,8 +23,13 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+## make bench: the full evaluation campaign (Table 1, 100k encounters, performance) into out/bench/ (hours)
 bench: $(STAMP)
-	$(PY) -m bench.detect
+	$(PY) -m bench.run --out out/bench --check
+
+## make bench-quick: the quick mode (1,000 encounters, Table 1 with 10 arenas a row; ~30 min on 2 cores)
+bench-quick: $(STAMP)
+	$(PY) -m bench.run --quick --out out/bench --check
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -54,10 +54,11 @@ def default_workers() -> int:
 
 
 def pmap(fn: Callable[..., Any], items: Sequence[tuple[tuple[Any, ...], dict[str, Any]]], *, workers: int,
-         label: str, quiet: bool = False) -> tuple[list[Any], float, float]:
+         label: str, quiet: bool = False, chunksize: int | None = None) -> tuple[list[Any], float, float]:
     """``[fn(*a, **kw) for a, kw in items]`` on ``workers`` processes (1: in this process).
     Returns ``(results, wall_s, cpu_s)`` where ``cpu_s`` sums the per-item compute times
-    (so ``len(items) / cpu_s`` is the throughput per core)."""
+    (so ``len(items) / cpu_s`` is the throughput per core). ``chunksize``: items handed to a
+    worker at a time (None: up to 8 for many short items; give 1 for long, uneven items)."""
     prog = None if quiet else Progress(label, len(items))
     jobs = [(fn, a, kw) for a, kw in items]
     results: list[Any] = []
@@ -73,7 +74,7 @@ def pmap(fn: Callable[..., Any], items: Sequence[tuple[tuple[Any, ...], dict[str
     else:
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
         with ctx.Pool(workers) as pool:
-            chunk = max(1, min(8, len(jobs) // (workers * 8) or 1))
+            chunk = chunksize or max(1, min(8, len(jobs) // (workers * 8) or 1))
             for out, dt in pool.imap(_call, jobs, chunksize=chunk):
                 results.append(out)
                 busy += dt

@@ -49,7 +49,7 @@ def run(rows: list[tuple[int, int]], arenas: int, *, arena_path: Path = DEFAULT_
     # Big rows first: the pool's tail is then made of short jobs.
     items = [((arena, r[0], r[1], i), {"seed": seed, "strategies": strategies})
              for r in sorted(rows, key=lambda r: -(r[0] + 2 * r[1])) for i in range(counts[r])]
-    records, wall, busy = pmap(run_arena, items, workers=workers, label="table1", quiet=quiet)
+    records, wall, busy = pmap(run_arena, items, workers=workers, label="table1", quiet=quiet, chunksize=1)
     by_row: dict[tuple[int, int], list[dict[str, Any]]] = {r: [] for r in rows}
     for rec in records:
         by_row[tuple(rec["row"])].append(rec)  # type: ignore[index]

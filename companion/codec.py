@@ -14,7 +14,11 @@ Two objects do the work:
   byte at a time* and the scan resumes at the next start marker, so a false start marker inside
   noise can delay a following packet until enough bytes arrive (at most one maximum frame, 280
   bytes) but never swallow it. pymavlink's own parser consumes a whole bogus frame instead.
-  Everything skipped is counted in :class:`ParserStats`.
+  Everything skipped is counted in :class:`ParserStats`. For UDP the link passes
+  ``end_of_datagram=True``: a frame never spans datagrams, so a frame cut short cannot reach into
+  the next datagram's packet. (On a byte stream without a signing key, a *signed* frame cut short
+  inside its 13-byte signature can still hide the start of the packet behind it, since the
+  signature cannot be checked; with a key it is checked and the bytes are rescanned.)
 
 We use the generated dialect module directly (``pymavlink.dialects.v20.ardupilotmega``), not
 ``mavutil``: no module-global dialect switching, no wall-clock polling, no god object.
@@ -25,6 +29,8 @@ imports, else a pure-Python loop 2-3x slower overall); :func:`crc_implementation
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import math
 import struct
 from collections.abc import Callable
@@ -785,6 +791,7 @@ class ParserStats:
     unsigned_rejected: int = 0  # signing enabled and the packet was not signed
     decode_errors: int = 0  # CRC ok but the payload did not unpack/convert
     seq_gaps: int = 0  # packets missed according to the senders' sequence numbers
+    truncated_bytes: int = 0  # an incomplete frame left at the end of a datagram (discarded)
 
     def errors(self) -> int:
         return self.bad_crc + self.bad_frames + self.bad_signature + self.unsigned_rejected + self.decode_errors
@@ -809,7 +816,33 @@ class Parser:
             self._mav.signing.secret_key = bytes(signing_key)
             allowed = frozenset(allow_unsigned_ids)
             self._mav.signing.allow_unsigned_callback = lambda _mav_obj, msg_id: msg_id in allowed
+            # pymavlink 2.4's check_signature records a stream's timestamp *before* checking the
+            # signature, so one forged packet with a future timestamp makes every genuine packet
+            # after it "old" (a denial of service on a signed link). Ours checks first.
+            self._mav.check_signature = self._check_signature  # type: ignore[method-assign]
         self._check_crc_ourselves = bool(_mav.MAVLINK_IGNORE_CRC)  # MAV_IGNORE_CRC set in the environment
+
+    def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        """MAVLink 2 signature check: the SHA-256 signature first, then the timestamp rules (a
+        stream's timestamps must increase; a new stream may be at most 60 s behind our time);
+        state is updated only for a packet that passed both."""
+        signing = self._mav.signing
+        expected = hashlib.sha256(bytes(signing.secret_key) + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(expected, bytes(msgbuf[-6:])):
+            return False
+        link_id = msgbuf[-13]
+        tlow, thigh = struct.unpack("<IH", bytes(msgbuf[-12:-6]))
+        timestamp = tlow + (thigh << 32)
+        key = (link_id, src_system, src_component)
+        last = signing.stream_timestamps.get(key)
+        if last is not None:
+            if timestamp <= last:
+                return False  # replayed or reordered
+        elif timestamp + 6_000_000 < signing.timestamp:
+            return False  # a "new" stream from more than a minute ago: a replay
+        signing.stream_timestamps[key] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
 
     def set_signing_time(self, unix_time_s: float) -> None:
         """Reject signed packets more than a minute older than this (new streams only)."""
@@ -819,7 +852,19 @@ class Parser:
     def buffered(self) -> int:
         return len(self._buf)
 
-    def feed(self, data: bytes) -> list[Message]:
+    def feed(self, data: bytes, *, end_of_datagram: bool = False) -> list[Message]:
+        """Parse ``data``. ``end_of_datagram``: ``data`` is one whole UDP datagram, and a frame
+        never spans datagrams, so an incomplete frame left at its end is discarded (counted in
+        ``truncated_bytes``) instead of waiting for bytes that would belong to the next datagram.
+        Without this a truncated frame could swallow the start of the next, valid, packet
+        (e.g. a signed frame cut inside its signature, which is not checked without a key)."""
+        out = self._feed(data, end_of_datagram)
+        if end_of_datagram and self._buf:  # trailing bytes with no start marker at all
+            self.stats.garbage_bytes += len(self._buf)
+            self._buf.clear()
+        return out
+
+    def _feed(self, data: bytes, final: bool) -> list[Message]:
         st = self.stats
         st.bytes_in += len(data)
         buf = self._buf
@@ -840,6 +885,10 @@ class Parser:
             i = j
             if buf[i] == _STX_V2:
                 if n - i < 10:
+                    if final:  # cannot complete: skip the marker, scan on
+                        st.truncated_bytes += 1
+                        i += 1
+                        continue
                     break
                 plen = buf[i + 1]
                 incompat = buf[i + 2]
@@ -855,6 +904,10 @@ class Parser:
                 signed = bool(incompat & _SIGNED)
             else:
                 if n - i < 6:
+                    if final:
+                        st.truncated_bytes += 1
+                        i += 1
+                        continue
                     break
                 plen = buf[i + 1]
                 msg_id = buf[i + 5]
@@ -872,6 +925,10 @@ class Parser:
                 i += 1
                 continue
             if n - i < total:
+                if final:  # the rest would be in the next datagram: this cannot be a frame
+                    st.truncated_bytes += 1
+                    i += 1
+                    continue
                 break  # wait for the rest of this candidate frame
             frame = buf[i : i + total]
             if self._check_crc_ourselves and not _crc_ok(frame, cls.crc_extra, signed):
@@ -886,12 +943,15 @@ class Parser:
                     st.bad_crc += 1
                     i += 1
                 elif "signature" in text:
-                    # CRC was fine: a genuine frame we refuse. Skip all of it.
+                    # CRC was fine: a genuine frame we refuse. Skip it, but rescan a signed
+                    # frame's 13 signature bytes: a frame cut short inside its signature must
+                    # not swallow the start of the packet behind it.
                     if signed:
                         st.bad_signature += 1
+                        i += total - 13
                     else:
                         st.unsigned_rejected += 1
-                    i += total
+                        i += total
                 else:
                     st.decode_errors += 1
                     i += 1

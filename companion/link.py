@@ -461,6 +461,7 @@ class Connection:
         self.parsers: OrderedDict[Hashable, Parser] = OrderedDict()
         self.stats = ConnectionStats()
         self.transport = make_transport(self.url, self._on_data)
+        self._datagrams = self.url.kind in ("udpin", "udpout")
         self.taps: list[Callable[[str, bytes], None]] = []  # raw bytes in/out, e.g. for a tlog
 
     @property
@@ -495,7 +496,8 @@ class Connection:
     def _on_data(self, data: bytes, peer: Hashable) -> None:
         for tap in self.taps:
             tap("in", data)
-        msgs = self._parser(peer).feed(data)
+        # UDP: one datagram holds whole frames, so a frame cut short ends with its datagram.
+        msgs = self._parser(peer).feed(data, end_of_datagram=self._datagrams)
         self.stats.messages_in += len(msgs)
         for m in msgs:
             self.bus.publish(m)

@@ -21,6 +21,26 @@ Trust: telemetry and mission traffic are accepted only from the vehicle's autopi
 of the first autopilot heartbeat, component 1); traffic reports from the vehicle's system id and
 ``mavlink.trusted_traffic_sources``. Anything else on the link is counted and ignored, because a
 second system on the same radio link must not be able to inject threats or positions.
+
+Hardening (docs/reliability.md):
+
+- Bad input never stops a task: every refused or untrusted message is counted (``counters``,
+  also written as a ``counters`` event at exit) and logged at most once per
+  :data:`LOG_EVERY_S` per reason with the running count; an exception while handling one message
+  or one decision cycle is logged, counted (``internal_errors``) and the task carries on.
+- Suspect (spoof-like) ADS-B tracks are avoided like any other track (a false avoidance is
+  cheaper than a collision) but each raises a ``suspect_track`` event with its reason, a
+  ``suspect_tracks`` counter and a rate-limited STATUSTEXT ``AVOID: suspect ADS-B A1B2C3
+  (teleport)``.
+- Blind: no vehicle heartbeat for ``mavlink.heartbeat_timeout_s`` (link lost), or no position
+  telemetry for that long while heartbeats still arrive: no decisions and no uploads until it
+  is back; then a STATUSTEXT warning, and tracks that aged out meanwhile are dropped at the
+  first cycle (they are dead-reckoned on the vehicle clock, which keeps running while blind).
+- Vehicle reboot (``time_boot_ms`` jumps back): tracks, the ownship state and pop-up judgement
+  are reset; the message rates and HOME_POSITION are requested again (an autopilot forgets them);
+  an active avoidance is restored, otherwise the mission is downloaded afresh.
+- Under a flood the intake yields to the event loop every :data:`INTAKE_BATCH` messages so the
+  decision cycle and mission transfers keep their timing.
 """
 
 from __future__ import annotations
@@ -34,6 +54,7 @@ import math
 import signal
 import struct
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -61,6 +82,7 @@ from companion.mission_protocol import (
 )
 from companion.model import MissionItem, OwnState, ThreatLevel
 from companion.state_file import AvoidanceState, StateFileError, quarantine, read_state, write_state
+from companion.tracking import SuspectEvent, base_track_id, is_shadow_id
 from companion.traffic_reports import Refused, adsb_to_report, radar_to_report
 from companion.vehicle_clock import VehicleClock
 from companion.vehicle_link import VehicleLink, run_transfer, timing_from_config
@@ -84,8 +106,22 @@ MAV_SEVERITY_WARNING = 4
 MAV_SEVERITY_NOTICE = 5
 MAV_SEVERITY_INFO = 6
 
+_TRACKER_REJECTIONS = ("rejected_nan", "rejected_range", "rejected_speed", "rejected_jump", "rejected_old",
+                       "rejected_time", "own_echo")
+
 SHUTDOWN_RESTORE_TIMEOUT_S = 20.0
 STATUSTEXT_MIN_INTERVAL_S = 1.0
+#: Suspect-track STATUSTEXT: at most one per address in this long, and one per 2 s overall.
+SUSPECT_ALERT_PER_TRACK_S = 10.0
+SUSPECT_ALERT_ANY_S = 2.0
+#: A repeated bad-input log line (same reason) at most this often, with the running count.
+LOG_EVERY_S = 10.0
+#: Messages handled by the intake between yields to the event loop.
+INTAKE_BATCH = 200
+#: Extra (woken) decision cycles at most this often, wall seconds.
+MIN_WAKE_SPACING_S = 0.1
+#: Cycle durations kept for the p99 figure (a ring: memory stays bounded).
+CYCLE_SAMPLES = 4096
 
 
 @dataclass
@@ -106,7 +142,47 @@ class ServiceCounters:
     restores: int = 0
     cycle_overruns: int = 0
     max_cycle_s: float = 0.0
+    suspect_tracks: int = 0
+    suspect_alerts_suppressed: int = 0
+    internal_errors: int = 0
+    blind_cycles: int = 0
+    reboots: int = 0
     extra: dict[str, int] = field(default_factory=dict)
+
+    def bump(self, reason: str) -> int:
+        """Count ``reason`` in ``extra``; returns the new count."""
+        n = self.extra.get(reason, 0) + 1
+        self.extra[reason] = n
+        return n
+
+
+class RateLimitedLog:
+    """One log line per reason per ``every_s`` (wall seconds), carrying the running count, so a
+    flood of bad input is visible without flooding the log."""
+
+    def __init__(self, logger: logging.Logger, every_s: float = LOG_EVERY_S) -> None:
+        self._log = logger
+        self._every_s = every_s
+        self._last: dict[str, float] = {}
+
+    def __call__(self, level: int, reason: str, count: int, what: str) -> None:
+        now = time.monotonic()
+        last = self._last.get(reason)
+        if last is not None and now - last < self._every_s:
+            return
+        if len(self._last) > 1000:
+            self._last.clear()
+        self._last[reason] = now
+        self._log.log(level, "%s (%s; %d so far)", what, reason, count)
+
+
+def percentile(values: Any, q: float) -> float:
+    """The ``q``-th percentile (0..100) of ``values`` (nearest rank), 0.0 when empty."""
+    xs = sorted(values)
+    if not xs:
+        return 0.0
+    k = min(len(xs) - 1, max(0, math.ceil(q / 100.0 * len(xs)) - 1))
+    return float(xs[k])
 
 
 class EventLog:
@@ -182,6 +258,12 @@ class CompanionService:
         self._tlog: TlogWriter | None = None
         self.clock = VehicleClock()  # decisions run on the vehicle's time base (sim time in SITL)
         self.ready = asyncio.Event()  # set once home is known and the mission is in hand
+        self.cycle_times_s: deque[float] = deque(maxlen=CYCLE_SAMPLES)  # decision compute times
+        self.cycle_lateness_s: deque[float] = deque(maxlen=CYCLE_SAMPLES)  # start vs schedule
+        self.telemetry_stale = False
+        self._ratelog = RateLimitedLog(log)
+        self._suspect_last: dict[int, float] = {}
+        self._suspect_last_any = -math.inf
 
     # ------------------------------------------------------------------ lifecycle
     async def run(self, stop: asyncio.Event) -> int:
@@ -214,6 +296,11 @@ class CompanionService:
                 return 0
             assert self.home is not None
             self.core = AvoidanceCore(self.cfg, home=self.home, flavour=self.flavour)
+            sc = self.cfg.safety
+            radius = sc.radius_m + sc.horizontal_margin_m
+            self.core.tracker.set_popup_volume(
+                radius, (sc.height_m if sc.volume == "cylinder" else sc.radius_m) + sc.vertical_margin_m,
+                sphere=sc.volume == "sphere")
             tasks.append(loop.create_task(self._mission_worker(), name="mission"))
             await self._recover_from_state_file()
             tasks.append(loop.create_task(self._decide_loop(), name="decide"))
@@ -233,10 +320,33 @@ class CompanionService:
                 with contextlib.suppress(asyncio.CancelledError, Exception):
                     await t
             await self.link.aclose()
+            summary = self.stats()
+            with contextlib.suppress(Exception):
+                self._event({"t_s": round(self._now(), 3), "type": "counters", **summary})
             self.events.close()
             if self._tlog:
                 self._tlog.close()
             log.info("counters: %s", {k: v for k, v in vars(self.counters).items() if v})
+            log.info("link: %s", summary["parser"])
+
+    def stats(self) -> dict[str, Any]:
+        """Counters, link/parser statistics and cycle-time figures (JSON-able)."""
+        out: dict[str, Any] = {"counters": {k: v for k, v in vars(self.counters).items() if v}}
+        if self.link is not None:
+            conn = self.link.conn
+            out["parser"] = {k: v for k, v in conn.parser_totals().items() if v}
+            out["transport"] = {k: v for k, v in vars(conn.transport.stats).items() if v}
+            out["bus_drops"] = conn.bus.total_drops()
+        else:
+            out["parser"] = {}
+        if self.core is not None:
+            out["tracker"] = {k: v for k, v in self.core.tracker.counters.items() if v}
+            out["tracks"] = len(self.core.tracker)
+        times = list(self.cycle_times_s)
+        out["cycle_p99_s"] = round(percentile(times, 99), 6)
+        out["cycle_max_s"] = round(self.counters.max_cycle_s, 6)
+        out["cycle_late_p99_s"] = round(percentile(self.cycle_lateness_s, 99), 6)
+        return out
 
     async def _wait_vehicle(self, stop: asyncio.Event) -> VehicleInfo | None:
         assert self.link is not None
@@ -334,31 +444,69 @@ class CompanionService:
         kinds = [GlobalPositionInt, HomePosition, AdsbVehicle, ObstacleDistance3d, MissionCurrent, MissionItemReached]
         sub = self.link.bus.subscribe(kinds, maxsize=20000)
         loop = asyncio.get_running_loop()
+        handled = 0
         async for msg in sub:
-            wall = loop.time()
-            if isinstance(msg, GlobalPositionInt) and self._trusted_vehicle(msg):
-                if self.clock.observe(wall, msg.time_boot_ms) and self.core is not None:
-                    log.warning("the vehicle's clock jumped backwards (reboot?): dropping tracks")
-                    self.core.tracker.reset()
-                    self._event({"t_s": round(self.clock.now(wall), 3), "type": "vehicle_reboot"})
-            now = self.clock.now(wall)
-            if isinstance(msg, (AdsbVehicle, ObstacleDistance3d)):
-                if not self._trusted_traffic(msg):
-                    self.counters.untrusted_messages += 1
-                    continue
-                self._on_traffic(msg, now)
-                continue
-            if not self._trusted_vehicle(msg):
-                self.counters.untrusted_messages += 1
-                continue
-            if isinstance(msg, GlobalPositionInt):
-                self._on_position(msg, now)
-            elif isinstance(msg, HomePosition):
-                self._on_home(msg)
-            elif isinstance(msg, MissionCurrent):
-                self._on_mission_current(msg)
-            elif isinstance(msg, MissionItemReached):
-                self.reached_seq = msg.seq
+            try:
+                self._take(msg, loop.time())
+            except Exception:  # noqa: BLE001 - one bad message must not stop the intake
+                self.counters.internal_errors += 1
+                log.exception("error handling %s; carrying on", type(msg).__name__)
+            handled += 1
+            if handled % INTAKE_BATCH == 0:
+                await asyncio.sleep(0)  # let the decision cycle and transfers run under a flood
+
+    def _untrusted(self, msg: Any) -> None:
+        n = self.counters.untrusted_messages = self.counters.untrusted_messages + 1
+        self._ratelog(logging.WARNING, f"untrusted_{type(msg).__name__}", n,
+                      f"ignoring {type(msg).__name__} from system {msg.src_system} component {msg.src_component}")
+
+    def _take(self, msg: Any, wall: float) -> None:
+        """One vehicle message (any kind the intake subscribes to), received at ``wall``."""
+        if isinstance(msg, GlobalPositionInt) and self._trusted_vehicle(msg):
+            if self.clock.observe(wall, msg.time_boot_ms):
+                self._on_reboot(wall)
+        now = self.clock.now(wall)
+        if isinstance(msg, (AdsbVehicle, ObstacleDistance3d)):
+            if not self._trusted_traffic(msg):
+                self._untrusted(msg)
+                return
+            self._on_traffic(msg, now)
+            return
+        if not self._trusted_vehicle(msg):
+            self._untrusted(msg)
+            return
+        if isinstance(msg, GlobalPositionInt):
+            self._on_position(msg, now)
+        elif isinstance(msg, HomePosition):
+            self._on_home(msg)
+        elif isinstance(msg, MissionCurrent):
+            self._on_mission_current(msg)
+        elif isinstance(msg, MissionItemReached):
+            self.reached_seq = msg.seq
+
+    def _on_reboot(self, wall: float) -> None:
+        """``time_boot_ms`` went backwards: the autopilot restarted. Everything stamped on the old
+        time base is void; the autopilot has also forgotten our message rates."""
+        self.counters.reboots += 1
+        log.warning("the vehicle's clock jumped backwards (reboot?): dropping tracks and re-syncing")
+        self._event({"t_s": round(self.clock.now(wall), 3), "type": "vehicle_reboot"})
+        self.own = None
+        self.reached_seq = None
+        if self.vehicle is not None:
+            self._request_streams()
+            self._request_message(MSG_HOME_POSITION)
+        core = self.core
+        if core is None:
+            return
+        core.tracker.reset()
+        core.levels = {}
+        if core.active is not None:
+            change = core.restore_now(self.current_seq)
+            if change is not None:
+                self._submit(change)
+        elif core.operator_items is not None and not self._transfer_running and self._pending is None:
+            self._need_download = True  # re-read the plan: what survived the reboot is the truth
+            self._mission_wanted.set()
 
     def _on_home(self, msg: HomePosition) -> None:
         if abs(msg.lat_deg) < 1e-7 and abs(msg.lon_deg) < 1e-7:
@@ -383,6 +531,11 @@ class CompanionService:
         if abs(msg.lat_deg) < 1e-7 and abs(msg.lon_deg) < 1e-7:
             self.counters.zero_positions += 1  # no EKF origin yet: not a place
             return
+        if not (abs(msg.lat_deg) <= 90.0 and abs(msg.lon_deg) <= 180.0):
+            n_bad = self.counters.bump("bad_position")
+            self._ratelog(logging.WARNING, "bad_position", n_bad,
+                          f"ignoring GLOBAL_POSITION_INT at lat {msg.lat_deg} lon {msg.lon_deg}")
+            return
         n, e, _ = geodetic_to_local(self.home, msg.lat_deg, msg.lon_deg, msg.alt_amsl_m)
         self.own = OwnState(t_s=msg.time_boot_ms / 1000.0 if self.clock.synced else now, north_m=n, east_m=e, alt_m=msg.relative_alt_m,
                             v_north_mps=msg.vn_mps, v_east_mps=msg.ve_mps, v_up_mps=-msg.vd_mps)
@@ -399,14 +552,63 @@ class CompanionService:
             report = radar_to_report(msg, now)
         if isinstance(report, Refused):
             self.counters.rejected_reports += 1
-            self.counters.extra[report.reason] = self.counters.extra.get(report.reason, 0) + 1
+            if report.reason == "radar_unknown_frame":
+                self.counters.unknown_radar_frames += 1
+            n = self.counters.bump(report.reason)
+            self._ratelog(logging.WARNING, report.reason, n, f"refused {type(msg).__name__} from {self._label(msg)}")
             return
-        known = len(self.core.tracker)
+        tracker = self.core.tracker
+        known = len(tracker)
+        before = [tracker.counters[k] for k in _TRACKER_REJECTIONS]
         accepted = self.core.on_report(report, now, self.own)
         if not accepted:
             self.counters.rejected_reports += 1
-        elif len(self.core.tracker) > known:
+            for k, b in zip(_TRACKER_REJECTIONS, before):
+                if tracker.counters[k] != b:
+                    self._log_tracker_rejection(k, msg)
+        elif len(tracker) > known:
             self._wake.set()  # a new track: decide now rather than at the next cycle
+        if tracker.suspect_events:
+            for ev in tracker.drain_suspect_events():
+                self._on_suspect(ev, now)
+            self._wake.set()
+
+    @staticmethod
+    def _label(msg: AdsbVehicle | ObstacleDistance3d) -> str:
+        if isinstance(msg, AdsbVehicle):
+            return f"ADS-B {msg.icao_address & 0xFFFFFFFF:06X}"
+        return f"radar obstacle {msg.obstacle_id}"
+
+    def _log_tracker_rejection(self, counter: str, msg: AdsbVehicle | ObstacleDistance3d) -> None:
+        assert self.core is not None
+        # Own echoes and resends are routine: INFO; failed plausibility gates: WARNING.
+        level = logging.INFO if counter in ("rejected_old", "own_echo") else logging.WARNING
+        self._ratelog(level, f"tracker_{counter}", self.core.tracker.counters[counter],
+                      f"tracker refused a report from {self._label(msg)}")
+
+    def _on_suspect(self, ev: SuspectEvent, now: float) -> None:
+        """A spoof-like track: it stays in the picture (and is avoided), but say so, loudly."""
+        self.counters.suspect_tracks += 1
+        self.counters.bump(f"suspect_{ev.reason}")
+        label = f"{ev.track_id:06X}" if not ev.is_radar else str(ev.track_id)
+        kind = "radar" if ev.is_radar else "ADS-B"
+        log.warning("suspect %s %s (%s) at north %.0f m east %.0f m alt %.0f m: still avoided",
+                    kind, label, ev.reason, ev.north_m, ev.east_m, ev.alt_m)
+        self._event({"t_s": round(now, 3), "type": "suspect_track", "track_id": ev.track_id,
+                     "row_id": ev.row_id, "is_radar": ev.is_radar, "icao": label if not ev.is_radar else None,
+                     "reason": ev.reason, "north_m": round(ev.north_m, 1), "east_m": round(ev.east_m, 1),
+                     "alt_m": round(ev.alt_m, 1)})
+        wall = asyncio.get_running_loop().time()
+        last = self._suspect_last.get(ev.track_id, -math.inf)
+        if wall - last < SUSPECT_ALERT_PER_TRACK_S or wall - self._suspect_last_any < SUSPECT_ALERT_ANY_S:
+            self.counters.suspect_alerts_suppressed += 1
+            return
+        if len(self._suspect_last) > 1000:
+            self._suspect_last.clear()
+        self._suspect_last[ev.track_id] = wall
+        self._suspect_last_any = wall
+        if self.link is not None and self.vehicle is not None:
+            self._statustext(f"AVOID: suspect {kind} {label} ({ev.reason})", MAV_SEVERITY_WARNING, force=True)
 
     def _on_mission_current(self, msg: MissionCurrent) -> None:
         self.current_seq = int(msg.seq)
@@ -433,6 +635,8 @@ class CompanionService:
             self.blind = False
             log.warning("link recovered")
             self._event({"t_s": round(self._now(), 3), "type": "link_recovered"})
+            if self.core is not None:
+                self.core.tracker.restart_listening()  # every track is "new" again: not pop-ups
             if self.link is not None and self.vehicle is not None:
                 self._statustext("AVOID: link to companion recovered", MAV_SEVERITY_WARNING, force=True)
             self._mission_wanted.set()
@@ -442,25 +646,47 @@ class CompanionService:
         assert self.core is not None
         loop = asyncio.get_running_loop()
         next_t = loop.time()
+        last_cycle = -math.inf
         while True:
             period = self.clock.wall_interval(1.0 / self.cfg.planner.cycle_hz)
             timeout = max(0.0, next_t - loop.time())
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._wake.wait(), timeout)
-            self._wake.clear()
             wall = loop.time()
-            if wall >= next_t:
+            if wall < next_t and wall - last_cycle < MIN_WAKE_SPACING_S:
+                # Woken early again (a burst of new tracks): at most one extra cycle per spacing.
+                await asyncio.sleep(min(MIN_WAKE_SPACING_S - (wall - last_cycle), next_t - wall))
+                wall = loop.time()
+            self._wake.clear()
+            last_cycle = wall
+            scheduled = wall >= next_t
+            lateness = wall - next_t
+            if scheduled:
                 next_t += period
                 if next_t < wall:
                     next_t = wall + period
                     self.counters.cycle_overruns += 1
             now = self.clock.now(wall)
-            if self.own is None or self.core.operator_items is None or self._need_download or self.blind:
+            if self._telemetry_stale(now):
                 continue
+            if self.own is None or self.core.operator_items is None or self._need_download or self.blind:
+                if self.blind:
+                    self.counters.blind_cycles += 1
+                continue
+            if scheduled:
+                self.cycle_lateness_s.append(lateness)  # how late a scheduled cycle started
             t0 = time.perf_counter()
-            result = self.core.cycle(now, self.own, self.current_seq)
+            try:
+                result = self.core.cycle(now, self.own, self.current_seq)
+            except Exception as exc:  # noqa: BLE001 - keep deciding on the next cycle
+                self.counters.internal_errors += 1
+                log.exception("decision cycle failed; carrying on")
+                self._event({"t_s": round(now, 3), "type": "error", "what": "cycle", "reason": repr(exc)[:200]})
+                continue
+            dt = time.perf_counter() - t0
             self.counters.cycles += 1
-            self.counters.max_cycle_s = max(self.counters.max_cycle_s, time.perf_counter() - t0)
+            self.cycle_times_s.append(dt)
+            self.counters.max_cycle_s = max(self.counters.max_cycle_s, dt)
             for ev in result.events:
                 self._event(ev)
                 if ev["type"] == "manoeuvre":
@@ -470,9 +696,27 @@ class CompanionService:
             elif self._pending is not None and self.core.wanted is None:
                 self._pending = None  # dropped by the core (never reached the vehicle)
 
+    def _telemetry_stale(self, now: float) -> bool:
+        """Heartbeats but no position for ``heartbeat_timeout_s`` (vehicle time): as blind."""
+        own = self.own
+        stale = own is not None and now - own.t_s > self.cfg.mavlink.heartbeat_timeout_s * max(self.clock.rate, 1e-3)
+        if stale != self.telemetry_stale:
+            self.telemetry_stale = stale
+            if stale:
+                log.warning("no position telemetry for %.1f s: no decisions until it is back", now - own.t_s)
+                self._event({"t_s": round(now, 3), "type": "telemetry_lost"})
+            else:
+                log.warning("position telemetry is back")
+                self._event({"t_s": round(now, 3), "type": "telemetry_recovered"})
+                self._mission_wanted.set()
+        if stale:
+            self.counters.blind_cycles += 1
+        return stale
+
     def _announce_manoeuvre(self, ev: dict[str, Any]) -> None:
         tid = ev.get("track_id")
-        label = f"{tid:06X}" if isinstance(tid, int) else "?"
+        # A shadow track (the same address seen elsewhere) shows as its address with a '*'.
+        label = f"{base_track_id(tid):06X}{'*' if is_shadow_id(tid) else ''}" if isinstance(tid, int) else "?"
         wps = ev.get("waypoints") or []
         what = ev.get("manoeuvre", "?")
         if what in ("up", "down") and wps and self.own is not None:
@@ -490,8 +734,8 @@ class CompanionService:
         while True:
             await self._mission_wanted.wait()
             self._mission_wanted.clear()
-            if self.blind:
-                continue  # retried on link recovery
+            if self.blind or self.telemetry_stale:
+                continue  # retried on link / telemetry recovery
             if self._need_download:
                 await self._download_operator_mission()
                 continue

@@ -223,7 +223,12 @@ class StatusBoard:
             self._on_radar(msg, now)
         elif isinstance(msg, Collision):
             kind = "adsb" if msg.src == COLLISION_SRC_ADSB else "radar"
-            self.threats[(kind, int(msg.threat_id))] = ThreatReport(
+            key = (kind, int(msg.threat_id))
+            prev = self.threats.get(key)
+            if prev is not None and prev.reporter != (msg.src_system, msg.src_component) and \
+                    prev.level > msg.threat_level and now - prev.last_s <= THREAT_EXPIRY_S:
+                return  # two reporters (companion and AVD_*): show the more severe while it is fresh
+            self.threats[key] = ThreatReport(
                 reporter=(msg.src_system, msg.src_component), level=int(msg.threat_level), action=int(msg.action),
                 t_cpa_s=float(msg.time_to_minimum_delta_s), horizontal_cpa_m=float(msg.horizontal_minimum_delta_m),
                 vertical_cpa_m=float(msg.altitude_minimum_delta_m), last_s=now)
@@ -354,11 +359,21 @@ class StatusBoard:
 # Rendering (pure)
 
 _COLUMNS = ("TRACK", "SRC", "CALLSIGN", "RANGE_M", "BRG", "REL_ALT_M", "GS_MPS", "CRS", "AGE_S",
-            "THREAT", "T_CPA_S", "H_CPA_M", "V_CPA_M", "ACTION", "EST_T_CPA_S", "EST_D_CPA_M")
+            "THREAT", "T_CPA_S", "H_CPA_M", "V_CPA_M", "ACTION", "BY", "EST_T_CPA_S", "EST_D_CPA_M")
+
+
+_TEXT_COLUMNS = frozenset({"TRACK", "SRC", "CALLSIGN", "THREAT", "ACTION", "BY"})  # left-aligned; numbers right
 
 
 def _f(v: float | None, fmt: str) -> str:
     return "-" if v is None or not math.isfinite(v) else format(v, fmt)
+
+
+def _reporter(th: ThreatReport) -> str:
+    """Who sent the COLLISION: the companion, the autopilot's own avoidance (AVD_*), or other."""
+    if th.reporter[1] == MAV_COMP_ID_OBSTACLE_AVOIDANCE:
+        return "companion"
+    return "autopilot" if th.reporter[1] == 1 else f"{th.reporter[0]}/{th.reporter[1]}"
 
 
 def _cells(r: StatusRow) -> tuple[str, ...]:
@@ -370,6 +385,7 @@ def _cells(r: StatusRow) -> tuple[str, ...]:
         THREAT_NAMES.get(th.level, str(th.level)) if th else "-",
         _f(th.t_cpa_s, ".0f") if th else "-", _f(th.horizontal_cpa_m, ".0f") if th else "-",
         _f(th.vertical_cpa_m, ".0f") if th else "-", ACTION_NAMES.get(th.action, str(th.action)) if th else "-",
+        _reporter(th) if th else "-",
         _f(r.est_t_cpa_s, ".0f"), _f(r.est_d_cpa_m, ".0f"),
     )
 
@@ -397,7 +413,8 @@ def render(snap: Snapshot) -> str:
     table = [_COLUMNS] + [_cells(r) for r in snap.rows]
     widths = [max(len(row[i]) for row in table) for i in range(len(_COLUMNS))]
     for row in table:
-        lines.append("  ".join(c.rjust(w) if i >= 3 else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths))).rstrip())
+        lines.append("  ".join(c.ljust(w) if _COLUMNS[i] in _TEXT_COLUMNS else c.rjust(w)
+                               for i, (c, w) in enumerate(zip(row, widths))).rstrip())
     if not snap.rows:
         lines.append("(no traffic)")
     if snap.texts:

@@ -30,9 +30,27 @@ be equal never merge):
   (``rejected_time``). After :data:`JUMP_REINIT_COUNT` consecutive jump rejections the track is
   re-initialised from the new report and flagged ``suspect`` (a spoof-like or re-used address:
   the planner still sees it, so a real aircraft is never silently lost).
-- ``suspect`` (basic, sticky for the life of the track): set by a re-initialisation after jumps,
-  or when an ADS-B report's velocity disagrees with its own position change by more than
-  ``10 m/s + 4.3 sigma / dt`` (position noise on two fixes, ~3 sigma).
+- ``suspect`` (sticky for the life of the track), each with a reason (:data:`SUSPECT_REASONS`)
+  queued as a :class:`SuspectEvent` for the caller's alerts (:meth:`Tracker.drain_suspect_events`):
+
+  * ``teleport``: an ADS-B position outside the jump gate of its track. The report is not folded
+    into the track (the track keeps following the positions consistent with it) but it is not
+    thrown away either: it starts (or updates) a **shadow track** under the id
+    ``icao | TWIN_BIT`` at the disagreeing position, flagged suspect, which the planner avoids
+    like any other track. A real aircraft whose address a spoofer re-uses elsewhere is never
+    lost, whichever of the two was heard first. After :data:`JUMP_REINIT_COUNT` consecutive
+    jumps the track itself is re-initialised at the new position and the shadow is merged away.
+  * ``duplicate``: the track and its shadow both keep receiving consistent reports: one address
+    in two places at once.
+  * ``velocity``: an ADS-B report's velocity disagrees with its own position change by more
+    than ``10 m/s + 4.3 sigma / dt`` (position noise on two fixes, ~3 sigma).
+  * ``popup``: a new ADS-B track that appears inside the safety volume (set with
+    :meth:`Tracker.set_popup_volume`; off until then) although the tracker has been listening
+    for at least ``drop_after_s`` (so any aircraft that close should have been heard
+    approaching). Radar pop-ups are normal (short sensor range) and are not flagged.
+
+  Suspect tracks are *not* removed from the picture: a false avoidance is cheaper than a
+  collision. The policy (alert, do not ignore) is the caller's to announce.
 - Memory is bounded by ``max_tracks``: a new track beyond it evicts the track with the oldest
   report (``evicted``).
 
@@ -43,6 +61,7 @@ Storage is a set of preallocated arrays with a dense prefix ``[0, n)`` of live r
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +77,14 @@ JUMP_REINIT_COUNT = 3
 #: Updates needed before a slow track counts as an observed stationary obstacle.
 STATIONARY_MIN_UPDATES = 3
 
+#: Added to an ICAO address to key the shadow track of a disagreeing position (above the
+#: 24-bit ICAO space and above anything a uint32 ``icao_address`` can carry).
+TWIN_BIT = 1 << 40
+#: Why a track is suspect (spoof-like); see the module docstring.
+SUSPECT_REASONS = ("teleport", "duplicate", "velocity", "popup")
+#: Suspect events kept until drained (oldest dropped first): memory stays bounded under a flood.
+MAX_SUSPECT_EVENTS = 256
+
 COUNTER_NAMES = (
     "accepted",
     "created",
@@ -72,7 +99,38 @@ COUNTER_NAMES = (
     "suspect",
     "dropped",
     "evicted",
+    "shadow_tracks",
+    "shadow_updates",
+    "suspect_teleport",
+    "suspect_duplicate",
+    "suspect_velocity",
+    "suspect_popup",
 )
+
+
+def base_track_id(track_id: int) -> int:
+    """The reported id of a track id from a :class:`TrackSet` (shadow tracks carry TWIN_BIT)."""
+    return int(track_id) & (TWIN_BIT - 1)
+
+
+def is_shadow_id(track_id: int) -> bool:
+    return bool(int(track_id) & TWIN_BIT)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SuspectEvent:
+    """A track became suspect at ``t_s`` (report time). ``track_id`` is the reported id (ICAO),
+    ``row_id`` the id under which the planner sees it (``track_id | TWIN_BIT`` for a shadow);
+    position in the local frame, metres (altitude up)."""
+
+    t_s: float
+    track_id: int
+    row_id: int
+    is_radar: bool
+    reason: str
+    north_m: float
+    east_m: float
+    alt_m: float
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -133,6 +191,11 @@ class Tracker:
         self._n = 0
         self._rows: dict[tuple[bool, int], int] = {}
         self._alloc(min(64, cfg.max_tracks))
+        self._shadow_born: dict[int, float] = {}  # shadow id -> report time it was created
+        self._duplicate_flagged: set[int] = set()  # shadow ids already reported as duplicates
+        self._listening_since: float | None = None  # first report time since the last reset
+        self._popup: tuple[float, float, bool] | None = None  # (radius, half height, sphere)
+        self.suspect_events: deque[SuspectEvent] = deque(maxlen=MAX_SUSPECT_EVENTS)
 
     # ---------------------------------------------------------------- storage
     # One float matrix per track row (a single read and a single write per report keeps
@@ -162,6 +225,9 @@ class Tracker:
         last = self._n - 1
         key = (bool(self._radar[row]), int(self._ids[row]))
         del self._rows[key]
+        if key[1] & TWIN_BIT:
+            self._shadow_born.pop(key[1], None)
+            self._duplicate_flagged.discard(key[1])
         if row != last:
             for name in self._FIELDS:
                 arr = getattr(self, name)
@@ -185,9 +251,29 @@ class Tracker:
         return self._n
 
     def reset(self) -> None:
-        """Forget every track (counters are kept)."""
+        """Forget every track (counters are kept) and start listening afresh (no pop-up
+        judgement until ``drop_after_s`` of reports have been heard again)."""
         self._n = 0
         self._rows.clear()
+        self._shadow_born.clear()
+        self._duplicate_flagged.clear()
+        self._listening_since = None
+
+    def set_popup_volume(self, radius_m: float, half_height_m: float, *, sphere: bool) -> None:
+        """Enable ``popup`` suspicion: a new ADS-B track inside this volume about the ownship
+        (sphere of ``radius_m``, or cylinder of ``radius_m`` and ``half_height_m``)."""
+        self._popup = (float(radius_m), float(half_height_m), bool(sphere))
+
+    def restart_listening(self) -> None:
+        """After a gap in reception (link loss): new tracks are not judged as pop-ups until
+        ``drop_after_s`` of reports have been heard again."""
+        self._listening_since = None
+
+    def drain_suspect_events(self) -> list[SuspectEvent]:
+        """The suspect events since the last call, oldest first (at most MAX_SUSPECT_EVENTS)."""
+        out = list(self.suspect_events)
+        self.suspect_events.clear()
+        return out
 
     # ---------------------------------------------------------------- update
     def update(self, report: TrafficReport, now: float, own: OwnState | None = None) -> bool:
@@ -227,6 +313,8 @@ class Tracker:
                 c["own_echo"] += 1
                 return False
 
+        if self._listening_since is None:
+            self._listening_since = now
         key = (is_radar, int(report.track_id))
         z = (n_, e_, -a_)
         v_rep = (vn, ve, -vu)
@@ -236,15 +324,51 @@ class Tracker:
             self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
             c["created"] += 1
             c["accepted"] += 1
+            if not is_radar and own is not None and self._is_popup(t, z, own, now):
+                self._mark_suspect(row, "popup")
             return True
+        return self._fold(row, key, t, z, v_rep, vel_valid, declared_static)
+
+    def _fold(
+        self,
+        row: int,
+        key: tuple[bool, int],
+        t: float,
+        z: tuple[float, float, float],
+        v_rep: tuple[float, float, float],
+        vel_valid: bool,
+        declared_static: bool,
+    ) -> bool:
+        """Fold a checked report into existing ``row``. Returns True if the track took it."""
+        cfg = self.cfg
+        c = self.counters
+        is_radar = key[0]
+        shadow = bool(key[1] & TWIN_BIT)
 
         f = self._f[row].tolist()
         known_i, updates, jumps = self._i[row].tolist()
         dt = t - f[6]
         if dt <= 0.0:
-            # Same-time duplicates (two sensors, a resend) or out-of-order reports carry no news.
+            # Same-time duplicates (two sensors, a resend) or out-of-order reports carry no news,
+            # unless the same address is somewhere else entirely (then it goes to the shadow).
             c["rejected_old"] += 1
+            if not is_radar and not shadow and dt == 0.0:
+                far = math.dist(z, f[0:3]) > cfg.jump_gate_m + 3.0 * f[7]
+                if far:
+                    self._to_shadow(key, t, z, v_rep, vel_valid, declared_static)
             return False
+
+        if dt > cfg.drop_after_s:
+            # Not heard for longer than a track lives (e.g. while the link was down): that track
+            # is dead even if no predict() has removed it yet; this report starts a new one.
+            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+            c["dropped"] += 1
+            c["created"] += 1
+            if shadow:
+                self._suspect[row] = True  # a shadow is suspect by construction
+            else:
+                c["accepted"] += 1
+            return True
 
         x = f[0:3]
         v = f[3:6]
@@ -260,16 +384,28 @@ class Tracker:
         r = [z[0] - xp[0], z[1] - xp[1], z[2] - xp[2]]
         miss = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
         if miss > gate:
+            if shadow:
+                # A shadow follows the latest disagreeing position, whatever it is.
+                self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+                self._suspect[row] = True
+                c["shadow_updates"] += 1
+                self._check_duplicate(key[1], t)
+                return True
             jumps += 1
             if jumps < JUMP_REINIT_COUNT:
                 self._i[row, self._JUMPS] = jumps
                 c["rejected_jump" if vel_known else "rejected_speed"] += 1
+                if not is_radar and vel_known:
+                    self._to_shadow(key, t, z, v_rep, vel_valid, declared_static)
                 return False
             # Persistently elsewhere: believe the new position, but mark the track.
             self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
-            self._mark_suspect(row)
+            self._mark_suspect(row, "teleport")
             c["reinitialised"] += 1
             c["accepted"] += 1
+            twin = self._rows.get((False, key[1] | TWIN_BIT)) if not is_radar else None
+            if twin is not None:
+                self._remove_row(twin)  # the track has moved to where its shadow was
             return True
 
         if vel_valid:
@@ -279,7 +415,7 @@ class Tracker:
                 dve = (z[1] - x[1]) / dt - 0.5 * (v_rep[1] + mv[1])
                 dvd = (z[2] - x[2]) / dt - 0.5 * (v_rep[2] + mv[2])
                 if math.sqrt(dvn * dvn + dve * dve + dvd * dvd) > 10.0 + 4.3 * cfg.position_sigma_m / dt:
-                    self._mark_suspect(row)
+                    self._mark_suspect(row, "velocity")
             new_x, new_v = z, v_rep
         elif declared_static:
             new_x, new_v = z, (0.0, 0.0, 0.0)
@@ -305,8 +441,45 @@ class Tracker:
         self._i[row] = (1, updates, 0)
         if stationary != bool(self._stationary[row]):
             self._stationary[row] = stationary
+        if shadow:
+            c["shadow_updates"] += 1
+            self._check_duplicate(key[1], t)
+            return True
         c["accepted"] += 1
         return True
+
+    def _to_shadow(
+        self,
+        key: tuple[bool, int],
+        t: float,
+        z: tuple[float, float, float],
+        v_rep: tuple[float, float, float],
+        vel_valid: bool,
+        declared_static: bool,
+    ) -> None:
+        """A report its ADS-B track rejected as a jump: fold it into (or start) its shadow."""
+        tkey = (False, key[1] | TWIN_BIT)
+        trow = self._rows.get(tkey)
+        if trow is not None:
+            self._fold(trow, tkey, t, z, v_rep, vel_valid, declared_static)
+            return
+        trow = self._new_row(tkey)  # may evict the oldest track, possibly the primary itself
+        self._init_row(trow, tkey, t, z, v_rep, vel_valid, declared_static)
+        self._shadow_born[tkey[1]] = t
+        self.counters["shadow_tracks"] += 1
+        self._mark_suspect(trow, "teleport", count=False)
+
+    def _check_duplicate(self, shadow_id: int, t: float) -> None:
+        """Shadow and track both updated since the shadow was born: one address, two places."""
+        if shadow_id in self._duplicate_flagged:
+            return
+        prow = self._rows.get((False, shadow_id & (TWIN_BIT - 1)))
+        born = self._shadow_born.get(shadow_id)
+        if prow is None or born is None or self._f[prow, self._T] <= born:
+            return
+        self._duplicate_flagged.add(shadow_id)
+        srow = self._rows[(False, shadow_id)]
+        self._emit_suspect(srow, "duplicate", t)
 
     def _init_row(
         self,
@@ -331,10 +504,37 @@ class Tracker:
         self._stationary[row] = stationary
         self._suspect[row] = False
 
-    def _mark_suspect(self, row: int) -> None:
+    def _mark_suspect(self, row: int, reason: str, *, count: bool = True) -> None:
+        """Flag ``row`` suspect for ``reason`` (first time only). ``count``: the ``suspect``
+        counter counts tracks, not shadows (which are suspect by construction)."""
         if not self._suspect[row]:
             self._suspect[row] = True
-            self.counters["suspect"] += 1
+            if count:
+                self.counters["suspect"] += 1
+            self._emit_suspect(row, reason, float(self._f[row, self._T]))
+
+    def _emit_suspect(self, row: int, reason: str, t: float) -> None:
+        self.counters[f"suspect_{reason}"] += 1
+        f = self._f[row]
+        rid = int(self._ids[row])
+        self.suspect_events.append(SuspectEvent(
+            t_s=t, track_id=rid & (TWIN_BIT - 1), row_id=rid, is_radar=bool(self._radar[row]), reason=reason,
+            north_m=float(f[0]), east_m=float(f[1]), alt_m=-float(f[2])))
+
+    def _is_popup(self, t: float, z: tuple[float, float, float], own: OwnState, now: float) -> bool:
+        """New ADS-B track inside the pop-up volume while we have been listening long enough."""
+        if self._popup is None or self._listening_since is None:
+            return False
+        if now - self._listening_since < self.cfg.drop_after_s:
+            return False
+        radius, half_h, sphere = self._popup
+        dt = t - own.t_s
+        dn = z[0] - (own.north_m + own.v_north_mps * dt)
+        de = z[1] - (own.east_m + own.v_east_mps * dt)
+        du = -z[2] - (own.alt_m + own.v_up_mps * dt)
+        if sphere:
+            return dn * dn + de * de + du * du < radius * radius
+        return dn * dn + de * de < radius * radius and abs(du) < half_h
 
     def _is_own_echo(
         self, t: float, n_: float, e_: float, a_: float, vn: float, ve: float, vu: float, own: OwnState
@@ -386,4 +586,15 @@ class Tracker:
         )
 
 
-__all__ = ["COUNTER_NAMES", "FUTURE_TOLERANCE_S", "JUMP_REINIT_COUNT", "TrackSet", "Tracker"]
+__all__ = [
+    "COUNTER_NAMES",
+    "FUTURE_TOLERANCE_S",
+    "JUMP_REINIT_COUNT",
+    "SUSPECT_REASONS",
+    "TWIN_BIT",
+    "SuspectEvent",
+    "TrackSet",
+    "Tracker",
+    "base_track_id",
+    "is_shadow_id",
+]

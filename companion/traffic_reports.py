@@ -3,17 +3,18 @@ frame, or the reason they are refused. Pure: message, home and time in; report o
 
 What is refused here (before the tracker's own plausibility gates): ADS-B without valid
 coordinates or altitude, non-finite values, |lat| > 90 or |lon| > 180, ICAO address 0 (not an
-address), and radar positions in any frame but MAV_FRAME_LOCAL_NED (the only frame whose origin
+address) or above 24 bits, and radar positions in any frame but MAV_FRAME_LOCAL_NED (the only frame whose origin
 we know: the vehicle's home).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 from companion.codec import AdsbVehicle, ObstacleDistance3d
-from companion.geo import GeoOrigin, geodetic_to_local
+from companion.geo import GeoOrigin
 from companion.model import TrafficReport
 
 MAV_FRAME_LOCAL_NED = 1
@@ -31,6 +32,21 @@ class Refused:
     reason: str
 
 
+@functools.lru_cache(maxsize=8)
+def _scales(home: GeoOrigin) -> tuple[float, float]:
+    return home.metres_per_deg_lat, home.metres_per_deg_lon
+
+
+def local_from_geodetic(home: GeoOrigin, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> tuple[float, float, float]:
+    """:func:`companion.geo.geodetic_to_local` (the same flat-Earth formula) for one scalar
+    position without numpy: this runs for every traffic report, thousands per second in a
+    flood, where the array version's overhead dominated. A test keeps the two equal."""
+    m_lat, m_lon = _scales(home)
+    north = (lat_deg - home.lat_deg) * m_lat
+    east = ((lon_deg - home.lon_deg + 180.0) % 360.0 - 180.0) * m_lon
+    return north, east, alt_amsl_m - home.alt_amsl_m
+
+
 def adsb_to_report(msg: AdsbVehicle, home: GeoOrigin, now: float) -> TrafficReport | Refused:
     """ADSB_VEHICLE -> report. Altitude (AMSL, either pressure or geometric) becomes altitude
     above home; heading + horizontal speed become north/east velocity (heading clockwise from
@@ -38,6 +54,8 @@ def adsb_to_report(msg: AdsbVehicle, home: GeoOrigin, now: float) -> TrafficRepo
     since the *transponder* was last heard, not the position's age, so it is not subtracted)."""
     if msg.icao_address == 0:
         return Refused(reason="adsb_icao_zero")
+    if msg.icao_address > 0xFFFFFF:
+        return Refused(reason="adsb_icao_range")  # ICAO addresses are 24-bit
     if not (msg.flags & ADSB_FLAGS_VALID_COORDS) or not (msg.flags & ADSB_FLAGS_VALID_ALTITUDE):
         return Refused(reason="adsb_invalid_flags")
     values = (msg.lat_deg, msg.lon_deg, msg.alt_m, msg.heading_deg, msg.hor_velocity_mps, msg.ver_velocity_mps)
@@ -45,7 +63,7 @@ def adsb_to_report(msg: AdsbVehicle, home: GeoOrigin, now: float) -> TrafficRepo
         return Refused(reason="adsb_non_finite")
     if abs(msg.lat_deg) > 90.0 or abs(msg.lon_deg) > 180.0:
         return Refused(reason="adsb_out_of_range")
-    north, east, alt = geodetic_to_local(home, msg.lat_deg, msg.lon_deg, msg.alt_m)
+    north, east, alt = local_from_geodetic(home, msg.lat_deg, msg.lon_deg, msg.alt_m)
     vel_ok = bool(msg.flags & ADSB_FLAGS_VALID_VELOCITY) and bool(msg.flags & ADSB_FLAGS_VALID_HEADING)
     stationary = msg.emitter_type == ADSB_EMITTER_TYPE_POINT_OBSTACLE
     hdg = math.radians(msg.heading_deg)

@@ -6,7 +6,7 @@
 # QGC "UDP" link to 127.0.0.1:14555); it sees the companion's COLLISION/STATUSTEXT because the
 # sim routes between its peers like ArduPilot. The live table: docker compose -f
 # docker/compose.yaml exec companion companion status --connect udpout:sim-vehicle:14555
-# A test (tests/deploy/test_docker_files.py) checks every command, flag and path here against
+# A test (tests/deploy/test_deploy_docker_files.py) checks every command, flag and path here against
 # the real CLI and the files in config/.
 
 name: daa-companion

@@ -34,13 +34,6 @@ class Estimate:
     def as_dict(self) -> dict[str, object]:
         return {"value": self.value, "lo": self.lo, "hi": self.hi, "k": self.k, "n": self.n, "method": self.method}
 
-    def fmt(self, pct: bool = False, digits: int = 3) -> str:
-        """``0.012 [0.004, 0.03]`` (or percentages); ``n/a`` when undefined."""
-        if self.value is None:
-            return "n/a"
-        f = (lambda x: f"{100 * x:.{max(digits - 2, 1)}f}%") if pct else (lambda x: f"{x:.{digits}g}")
-        return f"{f(self.value)} [{f(self.lo or 0.0)}, {f(self.hi if self.hi is not None else math.nan)}]"
-
 
 def proportion(k: int, n: int) -> Estimate:
     """``k`` events in ``n`` trials: the rate with its 95 % interval (see the module doc)."""

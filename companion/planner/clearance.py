@@ -35,12 +35,15 @@ class Clearance:
     inflated volume (``inf``: clear); ``min_sep_m`` smallest centre-to-centre distance to any
     track along the trajectory (capped at the near-box size); ``min_margin_m`` smallest
     ``distance - (horizontal extent + inflation)`` (negative: inside; the best-effort score);
-    ``track_entry_s`` ``(K, N)`` first entry time per track."""
+    ``track_entry_s`` ``(K, N)`` first entry time per track; ``track_entry_extra_s`` ``(K, N)``
+the same for the volume inflated by a further ``extra_m`` (all ``inf`` when ``extra_m`` is 0):
+the stricter clearance a new plan is asked to have (see ``optimal.py``, commit margin)."""
 
     first_entry_s: NDArray[np.float64]
     min_sep_m: NDArray[np.float64]
     min_margin_m: NDArray[np.float64]
     track_entry_s: NDArray[np.float64]
+    track_entry_extra_s: NDArray[np.float64] | None = None
 
     @property
     def clear(self) -> NDArray[np.bool_]:
@@ -53,15 +56,29 @@ def check(
     vel_ned: NDArray[np.float64],
     volume: SafetyVolume,
     inflate_m: NDArray[np.float64],
+    *,
+    extra_m: float = 0.0,
+    extra_growth_mps: float = 0.0,
+    margin_horizon_s: float | None = None,
 ) -> Clearance:
     """Clearance of each of ``K`` trajectories against ``N`` tracks (``pos_ned``, ``vel_ned``:
-    (N, 3) NED at now; ``inflate_m``: (N,) metres added to the volume for each track)."""
+    (N, 3) NED at now; ``inflate_m``: (N,) metres added to the volume for each track).
+
+    ``extra_m`` (>= 0, at most the volume's smallest extent): also report entry times for the
+    volume inflated by ``inflate_m + extra_m + extra_growth_mps * t`` (``track_entry_extra_s``),
+    ``t`` the time of the pair's closest approach on the segment (prediction error grows with
+    time), the extra capped at the smallest extent. ``margin_horizon_s``:
+    ``min_sep_m``/``min_margin_m`` only look at the trajectory up to this time (None: all of it);
+    entry times always cover the whole span of ``segs``."""
     K, S = segs.t0_s.shape
     N = pos_ned.shape[0]
     cap = NEAR_FACTOR * volume.bounding_radius_m
+    if not (0.0 <= extra_m <= min(volume.horizontal_extent_m, volume.vertical_extent_m)):
+        raise ValueError(f"clearance.check: extra_m must be in [0, smallest volume extent], got {extra_m}")
     if N == 0:
         inf = np.full(K, np.inf)
-        return Clearance(first_entry_s=inf, min_sep_m=np.full(K, cap), min_margin_m=np.full(K, cap), track_entry_s=np.full((K, 0), np.inf))
+        return Clearance(first_entry_s=inf, min_sep_m=np.full(K, cap), min_margin_m=np.full(K, cap),
+                         track_entry_s=np.full((K, 0), np.inf), track_entry_extra_s=np.full((K, 0), np.inf))
     ext_h = NEAR_FACTOR * (volume.horizontal_extent_m + inflate_m)  # (N,)
     ext_v = NEAR_FACTOR * (volume.vertical_extent_m + inflate_m)
     t0 = segs.t0_s[..., None]  # (K, S, 1)
@@ -77,6 +94,7 @@ def check(
         mask &= (lo < ext) & (hi > -ext)
     kk, ss, nn = np.nonzero(mask)
     track_entry = np.full((K, N), np.inf)
+    track_entry_extra = np.full((K, N), np.inf)
     min_sep = np.full(K, cap)
     min_margin = np.full(K, cap - volume.horizontal_extent_m)
     if kk.size:
@@ -86,21 +104,36 @@ def check(
         w = vel_ned[nn] - segs.vel_ned[kk, ss]
         infl = inflate_m[nn]
         te, _ = entry_exit_times(r, w, volume, durp, infl)
-        abs_te = t0p + te
-        np.minimum.at(track_entry, (kk, nn), abs_te)
+        np.minimum.at(track_entry, (kk, nn), t0p + te)
         ww = (w * w).sum(-1)
         rw = (r * w).sum(-1)
         with np.errstate(divide="ignore", invalid="ignore"):
-            ts = np.where(ww > 1e-12, -rw / np.where(ww > 1e-12, ww, 1.0), 0.0)
-        ts = np.clip(ts, 0.0, durp)
+            ts_free = np.where(ww > 1e-12, -rw / np.where(ww > 1e-12, ww, 1.0), 0.0)
+        if extra_m > 0.0 or extra_growth_mps > 0.0:
+            cap_x = min(volume.horizontal_extent_m, volume.vertical_extent_m)
+            t_ca = t0p + np.clip(ts_free, 0.0, durp)
+            te_x, _ = entry_exit_times(r, w, volume, durp, infl + np.minimum(extra_m + extra_growth_mps * t_ca, cap_x))
+            np.minimum.at(track_entry_extra, (kk, nn), t0p + te_x)
+        else:
+            track_entry_extra = track_entry
+        # separation statistics, optionally only up to margin_horizon_s
+        if margin_horizon_s is None:
+            dmax = durp
+            near = np.ones(kk.shape, bool)
+        else:
+            dmax = np.clip(margin_horizon_s - t0p, 0.0, durp)
+            near = t0p <= margin_horizon_s
+        ts = np.clip(ts_free, 0.0, dmax)
         d = np.linalg.norm(r + w * ts[:, None], axis=-1)
+        d = np.where(near, d, cap)
         np.minimum.at(min_sep, kk, d)
-        np.minimum.at(min_margin, kk, d - (volume.horizontal_extent_m + infl))
+        np.minimum.at(min_margin, kk, np.where(near, d - (volume.horizontal_extent_m + infl), cap - volume.horizontal_extent_m))
     return Clearance(
         first_entry_s=track_entry.min(axis=1),
         min_sep_m=min_sep,
         min_margin_m=min_margin,
         track_entry_s=track_entry,
+        track_entry_extra_s=track_entry_extra,
     )
 
 

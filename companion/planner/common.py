@@ -85,6 +85,8 @@ class TrackArrays:
         self.sigma = np.asarray(tracks.sigma_m, float)[sel]
         self.stationary = np.asarray(tracks.stationary)[sel]
         self.inflate = sigma_factor * self.sigma
+        # ADS-B and radar id spaces are separate: one key per (id, sensor)
+        self.keys = self.ids.astype(np.int64) * 2 + self.is_radar.astype(np.int64)
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])
@@ -125,8 +127,7 @@ def threat_report(
     threat = np.isfinite(entry_s)
     conflicts = Conflicts(cpa=cpa, t_entry_s=entry_s, t_exit_s=np.where(threat, entry_s, -np.inf), threat=threat, inside=entry_s <= 0.0)
     # ADS-B and radar id spaces are separate: key the alert memory on (id, sensor)
-    keys = ta.ids.astype(np.int64) * 2 + ta.is_radar.astype(np.int64)
-    levels = alerts.update(keys, conflicts, safety_cfg)
+    levels = alerts.update(ta.keys, conflicts, safety_cfg)
     out = []
     for n in np.flatnonzero(threat):
         out.append(
@@ -154,9 +155,17 @@ def check_paths(
     limits: VehicleLimits,
     horizon_s: float,
     margin_m: float,
+    *,
+    extra_m: float = 0.0,
+    extra_growth_mps: float = 0.0,
+    margin_horizon_s: float | None = None,
 ) -> tuple[Segments, Clearance]:
+    """Segments of ``paths`` over ``horizon_s`` checked against ``ta`` with the volume inflated by
+    each track's uncertainty plus ``margin_m`` (``extra_m``/``extra_growth_mps``/``margin_horizon_s``: see
+    :func:`companion.planner.clearance.check`)."""
     segs = segments_for(own, paths, limits, horizon_s)
-    return segs, check(segs, ta.pos, ta.vel, volume, ta.inflate + margin_m)
+    return segs, check(segs, ta.pos, ta.vel, volume, ta.inflate + margin_m, extra_m=extra_m,
+                       extra_growth_mps=extra_growth_mps, margin_horizon_s=margin_horizon_s)
 
 
 def first_leg_figures(own: OwnState, wps: tuple[Waypoint, ...], speed_mps: float) -> tuple[float, float]:

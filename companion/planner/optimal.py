@@ -1,46 +1,71 @@
-"""Strategy ``optimal`` (the default): multi-threat candidate search, re-planned every cycle.
+"""Strategy ``optimal`` (the default): multi-threat candidate search with a committed plan.
 
 Frame: the operator's route as ``(s, y, h)`` -- along-route distance, lateral offset (right
 positive) and height above the route's altitude (:class:`RouteFrame`). The ownship is at
-``(s0, y0, h0)``.
+``(s0, y0, h0)``. ``H`` is ``safety.lookahead_s``; ``H2 = ENCOUNTER_HORIZON_FACTOR * H`` the
+encounter horizon.
 
 **Trigger.** The *nominal* trajectory is "rejoin the route now" (straight back onto the route
 at a 50-degree intercept, then the route, at cruise speed). It is checked in time against every
 (pre-filtered) track with the volume inflated by ``sigma_factor * sigma + margin_m``. No entry
-within the look-ahead and no plan active: action ``none``.
+within ``H`` and no plan active: action ``none``.
 
 **Candidates** (all in one vectorised check, ``(K candidates, S segments, N tracks)``):
 
 - *offset targets* ``(y, h)``: ``y`` in ``{0, y0, +-f RS}`` for ``f`` in
   ``planner.lateral_offsets_m``, ``h`` in ``{0, h0, +-f E}`` for ``f`` in
-  ``planner.altitude_offsets_m`` (``E`` the volume's vertical extent), all combinations, those
-  outside the altitude floor/ceiling dropped; plus speed changes ``planner.speed_factors`` on
-  the route and combined with the smallest offsets on either side;
+  ``planner.altitude_offsets_m`` (``E`` the volume's vertical extent), plus the offsets the
+  active plan is flying to (so that "the same detour, held longer" is a candidate: a plan is
+  extended rather than flipped), all combinations, those outside the altitude floor/ceiling
+  dropped; plus speed changes ``planner.speed_factors`` on the route and combined with the
+  smallest offsets on either side;
 - each held until one of three ends: just past the last conflict, three RS further, or the end
   of the look-ahead (no rejoin inside the window; small penalty);
-- *chains* (second stage, only if nothing in the first stage is clear): lateral ``y1 -> y2``
-  switching at a third or two thirds of the look-ahead distance -- detours that thread a gap.
+- *chains* (second stage, only if nothing in the first stage is clear and side-keeping):
+  lateral ``y1 -> y2`` switching at a third, a half or two thirds of the look-ahead distance --
+  detours that thread a gap.
 
 Each candidate becomes knots ``entry (s0 + lead, y, h) -> hold end -> rejoin (s + lead, 0, 0)``
 where ``lead`` respects the turn (the eq 9 sidestep length for eq 7's radius, and at most a
 50-degree intercept) and the climb/descent rate (with 20% spare). The knots and the following
 route waypoints become flyable segments (:mod:`trajectory`: arcs and fillets of the turn radius,
-rate-limited altitude) and are checked against every track in time (:mod:`clearance`).
+rate-limited altitude) and are checked against every track in time over ``H2``
+(:mod:`clearance`).
 
-**Choice.** Cost (metres) = extra path length + altitude change (climb and return) + time lost
-to a slower speed (times cruise speed) + ``side_change_penalty * look-ahead distance`` when the
-candidate's side is opposite the side already committed to + ``RS`` when it does not rejoin
-inside the window. The cheapest clear candidate wins. None clear: the one maximising the
-minimum predicted margin (distance minus inflated radius), ``feasible=False`` and level WARNING.
+**Choice.** A candidate is *clear* when nothing enters the inflated volume within ``H``. Among
+clear candidates the cheapest wins; cost (metres) = extra path length + altitude change (climb
+and return) + time lost to a slower speed (times cruise speed) + ``side_change_penalty *
+look-ahead distance`` when its side of the route is opposite the side already committed to +
+``RS`` when it does not rejoin inside the window + two robustness terms that make a plan last:
 
-**Hysteresis and restore.** While a plan is active its remaining waypoints are re-checked every
-cycle: still clear -> ``keep`` (never flip sides while the current detour works). Not clear ->
-re-plan from the current position (the side penalty discourages reversing). When the nominal
-"rejoin now" is clear and every track the plan was made for is diverging, continuously for
-``planner.clear_margin_s``, the danger has passed -> ``restore``.
+- ``COMMIT_PENALTY_RS * RS`` when it is not clear with the stricter *commit margin*
+  (``COMMIT_EXTRA_M`` more inflation) within ``H``: a plan is made with spare margin and kept as
+  long as it is clear with the plain margin, so path-following error and track noise do not
+  re-plan it (a margin hysteresis);
+- up to ``FUTURE_PENALTY_RS * RS`` when it enters the volume between ``H`` and ``H2``, the more
+  the sooner: a detour that runs into a threat just beyond the look-ahead (the rest of a head-on
+  encounter, the next obstacle of a field) would have to be re-planned as the window slides.
 
-**Cost control.** Tracks that cannot come within reach of anywhere the ownship can be in the
-look-ahead are dropped by a bounding test (:func:`common.prefilter`); the clearance check itself
+Per-threat sides (:mod:`sides`): every committed plan records on which side (lateral, and
+above/below) it passes each threat it was made for, for the whole encounter (until that threat
+is behind, diverging and clear, or gone). **A candidate that passes a remembered threat on the
+opposite side is only taken when no side-keeping candidate is clear, first stage and chains
+included** (the old side became infeasible). None clear at all: best effort, the candidate
+maximising the minimum predicted margin (distance minus inflated radius) within ``H``,
+``feasible=False`` and level WARNING.
+
+**Keep, replace, restore.** While a plan is active its remaining waypoints are re-checked every
+cycle (plain margin, within ``H``, at the speed actually in force). Clear -> ``keep``: a plan is
+never replaced for a cheaper one or for float noise. Not clear -> re-plan from the current
+position under the side rule; the result replaces the plan only if it is different, and a
+best-effort result replaces a (blocked) plan only when it improves the predicted margin by
+``BEST_EFFORT_GAIN_M``. When the nominal "rejoin now" is clear and every track the plan was made
+for is diverging, continuously for ``planner.clear_margin_s``, the danger has passed ->
+``restore``. If the detour becomes blocked while "rejoin now" is clear with the commit margin
+and keeps every remembered side, the route is handed back at once.
+
+**Cost control.** Tracks that cannot come within reach of anywhere the ownship can be within
+``H2`` are dropped by a bounding test (:func:`common.prefilter`); the clearance check itself
 only solves exactly the ``(k, s, n)`` triples whose bounding boxes overlap.
 """
 
@@ -50,6 +75,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from companion.config import CompanionConfig
 from companion.detection import AlertState, SafetyVolume, closest_approach
@@ -67,6 +93,7 @@ from companion.planner.common import (
     threat_report,
 )
 from companion.planner.route import RouteFrame
+from companion.planner.sides import SideMemory, pass_sides
 from companion.planner.trajectory import VehicleLimits, sidestep
 
 MAX_INTERCEPT_RAD = math.radians(50.0)  # steepest planned crossing angle onto an offset line
@@ -74,6 +101,14 @@ CLIMB_SPARE = 0.8  # plan climbs/descents at this fraction of the rate limit
 NO_REJOIN_PENALTY_RS = 1.0  # cost (in RS) of a candidate that does not rejoin inside the window
 ALT_WEIGHT = 1.0  # cost per metre of altitude change (each way)
 OFFSET_EPS_M = 1.0
+ENCOUNTER_HORIZON_FACTOR = 2.0  # candidates are checked over this many look-aheads
+COMMIT_EXTRA_M = 20.0  # a new plan should be clear with this much more inflation (margin hysteresis)...
+COMMIT_GROWTH_MPS = 1.0  # ... plus this much per second of prediction (track velocity error)
+COMMIT_GUARD_FRACTION = 0.25  # a new plan should stay clear this fraction of H past the look-ahead
+FUTURE_PENALTY_RS = 2.0  # cost (in RS) of a conflict just past the look-ahead (tapering to 0 at H2)
+BEST_EFFORT_GAIN_M = 10.0  # a best effort replaces a blocked plan only if its margin is this much better
+SIDE_MIN_FRACTION = 0.5  # a pass-side component counts from this fraction of the volume's extent
+MAX_SIDE_TRACKS = 8  # sides are committed against at most this many of a plan's most imminent threats
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -81,14 +116,35 @@ class _Cand:
     """One candidate in route coordinates: knots (s, y, h, speed or None) after the ownship."""
 
     knots: tuple[tuple[float, float, float, float | None], ...]
-    side: int  # -1 left, +1 right, 0 none
+    side: int  # side of the route of the first offset: -1 left, +1 right, 0 none
     kind: Manoeuvre
     rejoins: bool
     base_cost: float
 
 
+@dataclass(frozen=True, kw_only=True)
+class _Choice:
+    """The search result: the candidate, its waypoints and what the check said about it.
+    ``lateral_m``/``vertical_m``: its pass sides against the side tracks (see :mod:`sides`)."""
+
+    cand: _Cand
+    wps: tuple[Waypoint, ...]
+    rejoin: int
+    min_sep_m: float
+    min_margin_m: float
+    feasible: bool
+    reverses: bool
+    lateral_m: NDArray[np.float64]
+    vertical_m: NDArray[np.float64]
+
+
 class OptimalPlanner:
-    """Multi-threat planner (see the module docstring)."""
+    """Multi-threat planner (see the module docstring).
+
+    ``counters`` (for tests and reports): ``plans`` (avoid decisions), ``replans`` (of those,
+    replacing an active plan), ``side_reversals`` (remembered sides a committed plan reversed,
+    only when no side-keeping plan was clear), ``best_effort_kept`` (a blocked plan kept because
+    the best effort was not better)."""
 
     def __init__(self, cfg: CompanionConfig) -> None:
         self.cfg = cfg
@@ -100,6 +156,12 @@ class OptimalPlanner:
         self.plan_tracks: tuple[int, ...] = ()
         self.side = 0
         self.clear_since: float | None = None
+        self.sides = SideMemory(
+            SIDE_MIN_FRACTION * self.volume.horizontal_extent_m, SIDE_MIN_FRACTION * self.volume.vertical_extent_m
+        )
+        self.commit_extra_m = min(COMMIT_EXTRA_M, self.volume.horizontal_extent_m, self.volume.vertical_extent_m)
+        self.commit_guard_s = COMMIT_GUARD_FRACTION * cfg.safety.lookahead_s
+        self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0}
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
         self._v_force = self.limits.cruise_speed_mps  # speed the vehicle holds (m/s)
         self._plan_base_speed = self.limits.cruise_speed_mps  # speed in force when the plan was made
@@ -109,6 +171,10 @@ class OptimalPlanner:
     @property
     def horizon_s(self) -> float:
         return self.cfg.safety.lookahead_s
+
+    @property
+    def encounter_horizon_s(self) -> float:
+        return ENCOUNTER_HORIZON_FACTOR * self.cfg.safety.lookahead_s
 
     def _lead(self, dy: float, dh: float, v: float) -> float:
         r = self.limits.turn_radius_m(v)
@@ -140,9 +206,52 @@ class OptimalPlanner:
             return ()
         return ((s0 + self._lead(y0, h0, v), 0.0, 0.0, None),)
 
+    def _kind(self, knots, y0: float, h0: float, speed: float | None) -> Manoeuvre:  # noqa: ANN001
+        """The manoeuvre a plan is reported as: a speed change, else the side of the route (or the
+        altitude sense) of its largest excursion, normalised by RS and E. A plan that only
+        returns to the route is named by the direction of that move."""
+        cruise = self.limits.cruise_speed_mps
+        if speed is not None and abs(speed - cruise) > 0.5:
+            return Manoeuvre.FASTER if speed > cruise else Manoeuvre.SLOWER
+        rs = self.volume.horizontal_extent_m
+        ext = self.volume.vertical_extent_m
+        y_big = max((k[1] for k in knots), key=abs, default=0.0)
+        h_big = max((k[2] for k in knots), key=abs, default=0.0)
+        if abs(h_big) / ext >= abs(y_big) / rs and abs(h_big) > OFFSET_EPS_M:
+            return Manoeuvre.UP if h_big > 0 else Manoeuvre.DOWN
+        if abs(y_big) > OFFSET_EPS_M:
+            return Manoeuvre.RIGHT if y_big > 0 else Manoeuvre.LEFT
+        if abs(h0) / ext >= abs(y0) / rs and abs(h0) > OFFSET_EPS_M:
+            return Manoeuvre.DOWN if h0 > 0 else Manoeuvre.UP
+        return Manoeuvre.LEFT if y0 > 0 else Manoeuvre.RIGHT
+
+    def _plan_offsets(self, frame: RouteFrame) -> tuple[list[float], list[float]]:
+        """Lateral and vertical offsets (route frame) of the active plan's remaining waypoints."""
+        lat, alt = [], []
+        if self.plan is None:
+            return lat, alt
+        for w in self.plan.waypoints[self.plan_next :]:
+            s, y = frame.project(w.pos_ned)
+            h = w.alt_m - float(frame.alt_at(s))
+            if abs(y) > OFFSET_EPS_M:
+                lat.append(round(y, 1))
+            if abs(h) > OFFSET_EPS_M:
+                alt.append(round(h, 1))
+        return lat, alt
+
     # ---------------------------------------------------------------- candidates
     def _candidates(
-        self, frame: RouteFrame, s0: float, y0: float, h0: float, v: float, s_conf_end: float, chains: bool, v_force: float
+        self,
+        frame: RouteFrame,
+        s0: float,
+        y0: float,
+        h0: float,
+        v: float,
+        s_conf_end: float,
+        chains: bool,
+        v_force: float,
+        extra_lat: list[float] = (),  # type: ignore[assignment]
+        extra_alt: list[float] = (),  # type: ignore[assignment]
     ) -> list[_Cand]:
         rs = self.volume.horizontal_extent_m
         ext = self.volume.vertical_extent_m
@@ -150,13 +259,13 @@ class OptimalPlanner:
         cruise = self.limits.cruise_speed_mps
         D = v * self.horizon_s
         s_route_end = frame.length_m
-        lat = sorted({0.0, round(y0, 1), *(f * rs for f in pc.lateral_offsets_m), *(-f * rs for f in pc.lateral_offsets_m)})
-        alt = sorted({0.0, round(h0, 1), *(f * ext for f in pc.altitude_offsets_m), *(-f * ext for f in pc.altitude_offsets_m)})
+        lat = sorted({0.0, round(y0, 1), *extra_lat, *(f * rs for f in pc.lateral_offsets_m), *(-f * rs for f in pc.lateral_offsets_m)})
+        alt = sorted({0.0, round(h0, 1), *extra_alt, *(f * ext for f in pc.altitude_offsets_m), *(-f * ext for f in pc.altitude_offsets_m)})
         speeds = sorted({min(max(f * cruise, self.limits.min_speed_mps), self.limits.max_speed_mps) for f in pc.speed_factors} - {cruise})
         ends = (s_conf_end, s_conf_end + 3.0 * rs, s0 + D)
         out: list[_Cand] = []
 
-        def add(targets: list[tuple[float, float, float | None]], s_switch: list[float], end: float, kind: Manoeuvre, side: int) -> None:
+        def add(targets: list[tuple[float, float, float | None]], s_switch: list[float], end: float, side: int) -> None:
             knots = []
             carry = None
             s, y, h = s0, y0, h0
@@ -197,6 +306,7 @@ class OptimalPlanner:
                 return
             if spd_used is not None and not rejoins:
                 return  # a speed change that only defers the conflict past the window
+            kind = self._kind(knots, y0, h0, spd_used)
             if knots[0][3] is None and abs(v_force - cruise) > 0.5:
                 # the vehicle holds a speed an earlier plan set: command cruise explicitly
                 knots[0] = (*knots[0][:3], cruise)
@@ -204,24 +314,19 @@ class OptimalPlanner:
                 cost += 1.0  # ties go right (rules of the air)
             out.append(_Cand(knots=tuple(knots), side=side, kind=kind, rejoins=rejoins, base_cost=cost))
 
-        def kind_of(y: float, h: float) -> Manoeuvre:
-            if abs(h - h0) / ext >= abs(y - y0) / rs and abs(h) > OFFSET_EPS_M:
-                return Manoeuvre.UP if h > h0 or (abs(h - h0) < OFFSET_EPS_M and h > 0) else Manoeuvre.DOWN
-            if abs(y) > OFFSET_EPS_M:
-                return Manoeuvre.RIGHT if y > y0 or (abs(y - y0) < OFFSET_EPS_M and y > 0) else Manoeuvre.LEFT
-            return Manoeuvre.NONE
+        def sgn(y: float) -> int:
+            return int(np.sign(y)) if abs(y) > OFFSET_EPS_M else 0
 
         for end in ends if not chains else ():
             for y in lat:
                 for h in alt:
                     if abs(y) <= OFFSET_EPS_M and abs(h) <= OFFSET_EPS_M:
                         continue
-                    add([(y, h, None)], [], end, kind_of(y, h), int(np.sign(y)) if abs(y) > OFFSET_EPS_M else 0)
+                    add([(y, h, None)], [], end, sgn(y))
             small = min(pc.lateral_offsets_m) * rs if pc.lateral_offsets_m else 0.0
             for sp in speeds:
-                kind = Manoeuvre.FASTER if sp > cruise else Manoeuvre.SLOWER
                 for y in (0.0, small, -small):
-                    add([(y, 0.0, sp)], [], end, kind, int(np.sign(y)))
+                    add([(y, 0.0, sp)], [], end, sgn(y))
         if chains:
             for frac in (1.0 / 3.0, 0.5, 2.0 / 3.0):
                 sw = s0 + frac * D
@@ -229,15 +334,22 @@ class OptimalPlanner:
                     for y2 in lat:
                         if abs(y1 - y2) <= OFFSET_EPS_M or abs(y1) <= OFFSET_EPS_M and abs(y0) <= OFFSET_EPS_M:
                             continue
-                        add([(y1, 0.0, None), (y2, 0.0, None)], [sw], s0 + D, kind_of(y1, 0.0), int(np.sign(y1)) if abs(y1) > OFFSET_EPS_M else 0)
+                        add([(y1, 0.0, None), (y2, 0.0, None)], [sw], s0 + D, sgn(y1) or sgn(y2))
                 for h in alt:
                     if abs(h) > OFFSET_EPS_M:  # climb over the first part, then sidestep
                         for y2 in lat:
-                            add([(0.0, h, None), (y2, h, None)], [sw], s0 + D, kind_of(0.0, h), int(np.sign(y2)))
+                            add([(0.0, h, None), (y2, h, None)], [sw], s0 + D, sgn(y2))
         return out
 
     # ---------------------------------------------------------------- evaluation
-    def _evaluate(self, own: OwnState, route: RouteContext, frame: RouteFrame, ta: TrackArrays, cands: list[_Cand], v: float):  # noqa: ANN202
+    def _check(self, own: OwnState, paths: list, ta: TrackArrays):  # noqa: ANN202
+        """Check ``paths`` over the encounter horizon; separation statistics within ``H``."""
+        return check_paths(
+            own, paths, ta, self.volume, self.limits, self.encounter_horizon_s, self.cfg.planner.margin_m,
+            extra_m=self.commit_extra_m, extra_growth_mps=COMMIT_GROWTH_MPS, margin_horizon_s=self.horizon_s,
+        )
+
+    def _evaluate(self, own: OwnState, route: RouteContext, frame: RouteFrame, ta: TrackArrays, cands: list[_Cand]):  # noqa: ANN202
         paths = []
         wps_list = []
         for c in cands:
@@ -245,52 +357,100 @@ class OptimalPlanner:
             rej = self._rejoin_index(frame, c)
             wps_list.append((wps, rej))
             paths.append(path_vertices(wps, route, rej, self._v_force))
-        segs, clr = check_paths(own, paths, ta, self.volume, self.limits, self.horizon_s, self.cfg.planner.margin_m)
+        segs, clr = self._check(own, paths, ta)
         return wps_list, segs, clr
 
-    def _search(self, own: OwnState, route: RouteContext, frame: RouteFrame, ta: TrackArrays, v: float, s_conf_end: float):  # noqa: ANN202
+    def _search(
+        self, own: OwnState, route: RouteContext, frame: RouteFrame, ta: TrackArrays, v: float, s_conf_end: float,
+        side_idx: NDArray[np.int64],
+    ) -> _Choice | None:
+        """The cheapest clear side-keeping candidate; else the cheapest clear one (a side
+        reversal); else the best effort. ``side_idx``: indices into ``ta`` of the tracks whose
+        pass sides are remembered or are to be committed."""
         s0, y0 = frame.project(own.pos_ned)
         h0 = own.alt_m - float(frame.alt_at(s0))
-        D = v * self.horizon_s
+        H, H2 = self.horizon_s, self.encounter_horizon_s
+        rs = self.volume.horizontal_extent_m
+        D = v * H
         pen = self.cfg.planner.side_change_penalty * D
-        best = None
-        fallback = None
+        extra_lat, extra_alt = self._plan_offsets(frame)
+        keys = ta.keys[side_idx]
+        stages = []  # (cands, wps_list, clr, cost, clear, reverses, lateral, vertical)
         total = 0
         for chains in (False, True):
-            cands = self._candidates(frame, s0, y0, h0, v, s_conf_end, chains, self._v_force)
+            cands = self._candidates(frame, s0, y0, h0, v, s_conf_end, chains, self._v_force, extra_lat, extra_alt)
             if not cands:
                 continue
             total += len(cands)
-            wps_list, segs, clr = self._evaluate(own, route, frame, ta, cands, v)
+            wps_list, segs, clr = self._evaluate(own, route, frame, ta, cands)
+            first = clr.first_entry_s
+            clear = first > H
+            lasting = clr.track_entry_extra_s.min(axis=1, initial=np.inf) > H + self.commit_guard_s
+            late = np.isfinite(first) & clear
+            future = np.where(late, np.clip((H2 - first) / max(H2 - H, 1e-6), 0.0, 1.0), 0.0)
             cost = np.array([c.base_cost + (pen if self.side and c.side == -self.side else 0.0) for c in cands])
-            ok = clr.clear
-            if ok.any():
-                k = int(np.flatnonzero(ok)[np.argmin(cost[ok])])
-                best = (cands[k], wps_list[k], float(clr.min_sep_m[k]), True)
-                break
-            k = int(np.argmax(clr.min_margin_m - 1e-6 * cost))
-            score = float(clr.min_margin_m[k])
-            if fallback is None or score > fallback[0]:
-                fallback = (score, (cands[k], wps_list[k], float(clr.min_sep_m[k]), False))
+            cost = cost + FUTURE_PENALTY_RS * rs * future
+            # pass sides only matter among clear candidates (the best effort gets its own below)
+            lateral = np.zeros((len(cands), side_idx.size))
+            vertical = np.zeros((len(cands), side_idx.size))
+            reverses = np.zeros(len(cands), bool)
+            ck = np.flatnonzero(clear)
+            if ck.size and side_idx.size:
+                lateral[ck], vertical[ck], _ = pass_sides(segs.take(ck), ta.pos[side_idx], ta.vel[side_idx])
+                if self.sides:
+                    reverses[ck] = self.sides.reversals(keys, lateral[ck], vertical[ck])
+            stages.append((cands, wps_list, clr, cost, clear, reverses, lateral, vertical, lasting, segs))
+            if (clear & ~reverses).any():
+                break  # a clear side-keeping candidate: chains are for threading gaps only
         self.last_candidates = total
-        if best is None:
-            if fallback is None:
-                return None
-            best = fallback[1]
-        return best
+        if not stages:
+            return None
+
+        def choice(st, k: int, feasible: bool) -> _Choice:  # noqa: ANN001
+            cands, wps_list, clr, _, clear, reverses, lateral, vertical, _, segs = st
+            wps, rej = wps_list[k]
+            if not clear[k] and side_idx.size:
+                lat_k, vert_k, _ = pass_sides(segs.take(np.array([k])), ta.pos[side_idx], ta.vel[side_idx])
+                lateral, vertical = lateral.copy(), vertical.copy()
+                lateral[k], vertical[k] = lat_k[0], vert_k[0]
+            return _Choice(cand=cands[k], wps=wps, rejoin=rej, min_sep_m=float(clr.min_sep_m[k]),
+                           min_margin_m=float(clr.min_margin_m[k]), feasible=feasible, reverses=bool(reverses[k]),
+                           lateral_m=lateral[k], vertical_m=vertical[k])
+
+        # preference tiers: keeps every remembered side first, then lasts past the guard
+        for keep_sides, lasts in ((True, True), (True, False), (False, True), (False, False)):
+            best = None
+            for st in stages:
+                ok = (st[8] if lasts else st[4]) & (~st[5] if keep_sides else True)
+                if ok.any():
+                    k = int(np.flatnonzero(ok)[np.argmin(st[3][ok])])
+                    if best is None or st[3][k] < best[0]:
+                        best = (float(st[3][k]), st, k)
+            if best is not None:
+                return choice(best[1], best[2], True)
+        # nothing clear: maximise the minimum margin (safety first, sides aside)
+        fallback = None
+        for st in stages:
+            clr, cost = st[2], st[3]
+            k = int(np.argmax(clr.min_margin_m - 1e-6 * cost))
+            if fallback is None or clr.min_margin_m[k] > fallback[0]:
+                fallback = (float(clr.min_margin_m[k]), st, k)
+        return choice(fallback[1], fallback[2], False)
 
     # ---------------------------------------------------------------- decision cycle
     def decide(self, *, now: float, own: OwnState, tracks, route: RouteContext) -> Decision:  # noqa: ANN001
         pc = self.cfg.planner
+        H = self.horizon_s
         _, v_now = own_course(own, route, self.limits)
         v = self.limits.cruise_speed_mps
         sig = np.asarray(tracks.sigma_m, float)
         reach = self.volume.bounding_radius_m + pc.margin_m + (pc.sigma_factor * float(sig.max()) if sig.size else 0.0)
-        keep_mask = prefilter(own, tracks, reach, self.horizon_s, max(v_now, self.limits.max_speed_mps))
+        keep_mask = prefilter(own, tracks, reach, self.encounter_horizon_s, max(v_now, self.limits.max_speed_mps))
         ta = TrackArrays(tracks, pc.sigma_factor, keep_mask)
         frame = RouteFrame(route)
         s0, y0 = frame.project(own.pos_ned)
         h0 = own.alt_m - float(frame.alt_at(s0))
+        self._expire_sides(own, frame, ta)
 
         # the nominal trajectory: back onto the route now, then the route
         nominal_wps = self._knots_to_wps(frame, self._nominal_knots(s0, y0, h0, v))
@@ -308,39 +468,56 @@ class OptimalPlanner:
                     # the speed in force: a speed item takes effect when its leg starts
                     self._v_force = w.speed_mps
             paths.append(path_vertices(active_wps, route, self.plan.rejoin_index, self._v_force))
+        mem_idx = self._memory_indices(ta)
+        nominal_keeps_sides = True
+        plan_margin = math.inf
         if len(ta):
-            _, clr = check_paths(own, paths, ta, self.volume, self.limits, self.horizon_s, pc.margin_m)
-            nominal_entry = clr.track_entry_s[0]
-            nominal_clear = bool(clr.clear[0])
-            plan_clear = bool(clr.clear[1]) if self.plan is not None else True
+            segs, clr = self._check(own, paths, ta)
+            nominal_entry = np.where(clr.track_entry_s[0] <= H, clr.track_entry_s[0], np.inf)
+            nominal_clear = bool(clr.first_entry_s[0] > H)
+            nominal_extra = float(clr.track_entry_extra_s[0].min(initial=np.inf))
+            # the route stays clear with the commit margin past the guard / for the whole encounter
+            nominal_lasting = nominal_clear and nominal_extra > H + self.commit_guard_s
+            nominal_robust = nominal_clear and not np.isfinite(nominal_extra)
+            plan_clear = bool(clr.first_entry_s[1] > H) if self.plan is not None else True
+            if self.plan is not None:
+                plan_margin = float(clr.min_margin_m[1])
+            if mem_idx.size:
+                lat, vert, _ = pass_sides(segs, ta.pos[mem_idx], ta.vel[mem_idx])
+                nominal_keeps_sides = not bool(self.sides.reversals(ta.keys[mem_idx], lat[:1], vert[:1])[0])
         else:
             nominal_entry = np.zeros(0)
-            nominal_clear = plan_clear = True
+            nominal_clear = nominal_lasting = nominal_robust = plan_clear = True
         threats, level = threat_report(own, ta, nominal_entry, self.alerts, self.cfg.safety)
 
         if self.plan is None:
             if nominal_clear:
                 return Decision(action="none", plan=None, threats=threats, level=level)
-            return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level)
+            return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin)
 
-        # an avoidance is active
-        if nominal_clear and self._plan_tracks_diverging(own, ta):
+        # an avoidance is active. Restoring onto a route that is clear only up to the edge of the
+        # look-ahead would be undone a few cycles later: ask for the commit margin past the guard,
+        # unless the plan has been flown to its end (the vehicle is back on the route anyway)
+        flown = self.plan_next >= len(self.plan.waypoints)
+        if (nominal_lasting or (nominal_clear and flown)) and self._plan_tracks_diverging(own, ta):
             if self.clear_since is None:
                 self.clear_since = now
             if now - self.clear_since >= pc.clear_margin_s:
-                self._reset()
+                self._end_plan()
                 return Decision(action="restore", plan=None, threats=threats, level=level)
             if plan_clear:
                 return Decision(action="keep", plan=self.plan, threats=threats, level=level)
         else:
             self.clear_since = None
-        if plan_clear and self.plan.feasible:
+        if plan_clear:
+            # still clear with the plain margin: keep it, however much cheaper a new plan might be
             return Decision(action="keep", plan=self.plan, threats=threats, level=level)
-        if nominal_clear and not plan_clear:
-            # the detour itself now conflicts while the route is clear: hand back at once
-            self._reset()
+        if nominal_robust and nominal_keeps_sides:
+            # the detour itself now conflicts while the route is clear with the commit margin for
+            # the whole encounter horizon (and passes every threat on its remembered side): hand back
+            self._end_plan()
             return Decision(action="restore", plan=None, threats=threats, level=level)
-        return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level)
+        return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin)
 
     def _remaining_plan(self) -> AvoidancePlan | None:
         if self.plan is None:
@@ -348,11 +525,42 @@ class OptimalPlanner:
         return replace(self.plan, waypoints=self.plan.waypoints[self.plan_next :])
 
     def reset(self) -> None:
-        """Forget the active plan (see :meth:`companion.planner.Planner.reset`)."""
-        self._reset()
+        """Forget the active plan and the remembered sides (see
+        :meth:`companion.planner.Planner.reset`)."""
+        self._end_plan()
+        self.sides.clear()
 
-    def _reset(self) -> None:
+    def _end_plan(self) -> None:
+        """The plan ends (restore or reset). Remembered sides stay until each threat is passed:
+        a fresh avoidance of the same threat keeps its side."""
         self.plan, self.plan_next, self.plan_tracks, self.side, self.clear_since = None, 0, (), 0, None
+
+    def _memory_indices(self, ta: TrackArrays) -> NDArray[np.int64]:
+        if not self.sides or len(ta) == 0:
+            return np.zeros(0, np.int64)
+        return np.flatnonzero(np.isin(ta.keys, np.array(sorted(self.sides.keys()), np.int64)))
+
+    def _expire_sides(self, own: OwnState, frame: RouteFrame, ta: TrackArrays) -> None:
+        """End the encounter with remembered threats that are gone (dropped or out of reach) or
+        passed: farther than the inflated volume and behind both on our velocity and on the
+        route's direction (so that a turn away during the detour does not count as passed)."""
+        if not self.sides:
+            return
+        present = set(ta.keys.tolist()) if len(ta) else set()
+        self.sides.forget(self.sides.keys() - present)
+        idx = self._memory_indices(ta)
+        if idx.size == 0:
+            return
+        s0, _ = frame.project(own.pos_ned)
+        leg = int(frame.leg_index(s0))
+        speed = max(math.hypot(own.vel_ned[0], own.vel_ned[1]), self.limits.cruise_speed_mps)
+        v_route = np.array([frame.dir[leg, 0] * speed, frame.dir[leg, 1] * speed, 0.0])
+        pos, vel = ta.pos[idx], ta.vel[idx]
+        a = closest_approach(own.pos_ned, own.vel_ned, pos, vel)
+        b = closest_approach(own.pos_ned, v_route, pos, vel)
+        far = a.range_m > self.volume.bounding_radius_m + self.cfg.planner.margin_m + ta.inflate[idx]
+        passed = far & (a.diverging | (a.t_cpa_s <= 0.0)) & (b.diverging | (b.t_cpa_s <= 0.0))
+        self.sides.forget(set(ta.keys[idx][passed].tolist()))
 
     def _plan_tracks_diverging(self, own: OwnState, ta: TrackArrays) -> bool:
         if not self.plan_tracks or len(ta) == 0:
@@ -364,7 +572,7 @@ class OptimalPlanner:
         far = cpa.range_m > self.volume.bounding_radius_m + self.cfg.planner.margin_m
         return bool(np.all((cpa.diverging | (cpa.t_cpa_s <= 0.0)) & far))
 
-    def _replan(self, now, own, route, frame, ta, v, nominal_entry, threats, level) -> Decision:  # noqa: ANN001
+    def _replan(self, now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin) -> Decision:  # noqa: ANN001
         conflicting = np.flatnonzero(np.isfinite(nominal_entry))
         s0, _ = frame.project(own.pos_ned)
         rs = self.volume.horizontal_extent_m
@@ -376,10 +584,20 @@ class OptimalPlanner:
             s_conf_end = float(max(s_e.max(), s0)) + rs + self.cfg.planner.margin_m
         else:
             s_conf_end = s0 + rs
-        found = self._search(own, route, frame, ta, v, s_conf_end)
+        # pass sides matter for the tracks remembered and the most imminent ones this plan is for
+        imminent = conflicting[np.argsort(nominal_entry[conflicting])][:MAX_SIDE_TRACKS]
+        side_idx = np.union1d(self._memory_indices(ta), imminent).astype(np.int64)
+        found = self._search(own, route, frame, ta, v, s_conf_end, side_idx)
         if found is None:
             return Decision(action="keep" if self.plan else "none", plan=self.plan, threats=threats, level=ThreatLevel.WARNING)
-        cand, (wps, rejoin), min_sep, feasible = found
+        if not found.feasible:
+            level = ThreatLevel.WARNING
+            if self.plan is not None and found.min_margin_m <= plan_margin + BEST_EFFORT_GAIN_M:
+                # nothing is clear and the best effort is no real improvement on the plan being
+                # flown: do not churn the vehicle's mission for it
+                self.counters["best_effort_kept"] += 1
+                return Decision(action="keep", plan=self.plan, threats=threats, level=level)
+        cand, wps, rejoin = found.cand, found.wps, found.rejoin
         primary = conflicting[np.argmin(nominal_entry[conflicting])] if conflicting.size else None
         if primary is not None:
             cpa = closest_approach(own.pos_ned, own.vel_ned, ta.pos[primary : primary + 1], ta.vel[primary : primary + 1])
@@ -404,13 +622,15 @@ class OptimalPlanner:
             time_to_first_s=t_first,
             rate_of_turn_rad_s=self.limits.rate_of_turn_rad_s(v),
             manoeuvre_time_s=mtime,
-            predicted_min_separation_m=min_sep,
-            feasible=feasible,
+            predicted_min_separation_m=found.min_sep_m,
+            feasible=found.feasible,
         )
-        if not feasible:
-            level = ThreatLevel.WARNING
         if self.plan is not None and same_plan(plan, self._remaining_plan()):
             return Decision(action="keep", plan=self.plan, threats=threats, level=level)
+        self.counters["plans"] += 1
+        if self.plan is not None:
+            self.counters["replans"] += 1
+        self.counters["side_reversals"] += self.sides.commit(ta.keys[side_idx], found.lateral_m, found.vertical_m)
         self._plan_base_speed = self._v_force
         self._plan_origin = (own.north_m, own.east_m)
         self.plan = plan

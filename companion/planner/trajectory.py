@@ -134,6 +134,11 @@ class Segments:
     vel_ned: NDArray[np.float64]
     length_m: NDArray[np.float64]
 
+    def take(self, k: NDArray[np.int64]) -> "Segments":
+        """The trajectories with indices ``k`` (1-D integer array)."""
+        return Segments(t0_s=self.t0_s[k], dur_s=self.dur_s[k], pos0_ned=self.pos0_ned[k], vel_ned=self.vel_ned[k],
+                        length_m=self.length_m[k])
+
     def position_at(self, k: int, t_s: float) -> NDArray[np.float64]:
         """Position (3,) of trajectory ``k`` at ``t_s`` (clamped to its span)."""
         t0, dur = self.t0_s[k], self.dur_s[k]

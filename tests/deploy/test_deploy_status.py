@@ -1,5 +1,5 @@
 """``companion status``: the pure board (what a person watching a flight is shown) and the CLI's
-argument handling. The live run against the sim is in test_ground_station.py."""
+argument handling. The live run against the sim is in test_deploy_ground_station.py."""
 
 from __future__ import annotations
 
@@ -89,7 +89,13 @@ def test_collision_reports_mark_threats_first_and_expire() -> None:
     th = rows[0].threat
     assert th is not None and th.level == 2 and th.reporter == (1, 196) and th.t_cpa_s == 48.0
     text = render(b.snapshot(1.0))
-    assert "HIGH" in text and "horizontal" in text and "threats: 1" in text
+    assert "HIGH" in text and "horizontal" in text and "threats: 1" in text and "companion" in text
+    # The autopilot's own avoidance (AVD_*, report only) says LOW about the same track: the
+    # companion's fresher, more severe report stays on screen.
+    b.observe(Collision(src=0, threat_id=0xA1B2C3, action=1, threat_level=1, time_to_minimum_delta_s=50.0,
+                        altitude_minimum_delta_m=0.0, horizontal_minimum_delta_m=10.0, **AP), 0.8)
+    th = b.rows(1.0)[0].threat
+    assert th is not None and th.level == 2 and th.reporter == (1, 196)
     # No COLLISION for longer than the expiry: the track stays, the threat marking goes.
     rows = b.rows(4.0)
     assert all(r.threat is None for r in rows)

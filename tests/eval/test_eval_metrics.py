@@ -1,0 +1,63 @@
+"""Event counting and the encounter/Table 1 reductions on hand-made outcomes."""
+
+from __future__ import annotations
+
+import pytest
+
+from companion.eval.metrics import breakdown_density, encounter_metrics, table1_row, target_verdicts
+from companion.eval.runner import event_counts
+
+
+def test_flicker_counts_alerts_raised_again_after_a_clear_and_reversals_count_sense_changes():
+    ev = [
+        {"type": "threat"}, {"type": "manoeuvre", "manoeuvre": "left"}, {"type": "upload"},
+        {"type": "clear"}, {"type": "threat"}, {"type": "manoeuvre", "manoeuvre": "right"},
+        {"type": "manoeuvre", "manoeuvre": "up"}, {"type": "manoeuvre", "manoeuvre": "right"},
+        {"type": "manoeuvre", "manoeuvre": "down"}, {"type": "clear"}, {"type": "restore"},
+    ]
+    assert event_counts(ev) == {"manoeuvres": 5, "alerts": 2, "flicker": 1, "reversals": 2}
+    assert event_counts([{"type": "manoeuvre", "manoeuvre": "faster"}, {"type": "manoeuvre", "manoeuvre": "slower"}]) == \
+        {"manoeuvres": 2, "alerts": 0, "flicker": 0, "reversals": 0}
+
+
+def _run(**kw):
+    base = {"nmac": False, "los": False, "manoeuvres": 0, "flicker": 0, "reversals": 0, "path_length_m": 1000.0,
+            "nominal_path_length_m": 1000.0, "max_dev_m": 0.0, "completed": True, "success": True}
+    base.update(kw)
+    return base
+
+
+def test_encounter_metrics_pair_each_equipped_run_with_its_unequipped_run():
+    recs = []
+    # 10 unequipped NMACs, one of which the equipped vehicle still has; 20 clear encounters,
+    # 2 with a manoeuvre (nuisances); 70 quiet ones.
+    for i in range(10):
+        recs.append({"runs": {"none": _run(nmac=True, los=True),
+                              "optimal": _run(nmac=(i == 0), los=(i == 0), manoeuvres=1, path_length_m=1100.0)}})
+    for i in range(20):
+        recs.append({"runs": {"none": _run(), "optimal": _run(manoeuvres=int(i < 2), flicker=int(i < 1))}})
+    for _ in range(70):
+        recs.append({"runs": {"none": _run(), "optimal": _run()}})
+    m = encounter_metrics(recs, "optimal")
+    assert m["risk_ratio"]["value"] == pytest.approx(0.1) and m["risk_ratio"]["method"] == "bootstrap"
+    assert m["los_ratio"]["value"] == pytest.approx(0.1)
+    assert m["nuisance_rate"]["value"] == pytest.approx(2 / 90) and m["nuisance_rate"]["n"] == 90
+    assert m["flicker_per_encounter"] == pytest.approx(0.01)
+    assert m["path_extra_median"] == 0.0 and m["path_extra_median_manoeuvred"] == pytest.approx(0.1)
+    v = target_verdicts(m)
+    assert not v["risk_ratio"]["met"] and v["nuisance_rate"]["met"] and v["path_extra_median"]["met"]
+
+
+def test_table1_row_and_the_density_where_success_drops():
+    def recs(n, ok):
+        return [{"runs": {"optimal": _run(success=i < ok, path_length_m=1200.0)}} for i in range(n)]
+
+    rows = {(10, 0): {"optimal": table1_row(recs(20, 20), "optimal")},
+            (20, 0): {"optimal": table1_row(recs(20, 19), "optimal")},
+            (40, 0): {"optimal": table1_row(recs(20, 15), "optimal")},
+            (10, 2): {"optimal": table1_row(recs(20, 10), "optimal")}}
+    assert rows[(20, 0)]["optimal"]["success"]["value"] == pytest.approx(0.95)
+    assert rows[(10, 0)]["optimal"]["path_extra_mean"] == pytest.approx(0.2)
+    d = breakdown_density(rows, "optimal")
+    assert d["stationary"] == {"holds_to_total": 20, "first_below": [40, 0], "rows": 3}
+    assert d["mixed"]["holds_to_total"] == 0 and d["mixed"]["first_below"] == [10, 2]
