@@ -67,7 +67,8 @@ def check(
     ``extra_m`` (>= 0, at most the volume's smallest extent): also report entry times for the
     volume inflated by ``inflate_m + extra_m + extra_growth_mps * t`` (``track_entry_extra_s``),
     ``t`` the time of the pair's closest approach on the segment (prediction error grows with
-    time), the extra capped at the smallest extent. ``margin_horizon_s``:
+    time), the extra capped at the smallest extent; with ``margin_horizon_s`` only for the
+    candidates clear (plain) up to it, the others keep their plain entry times. ``margin_horizon_s``:
     ``min_sep_m``/``min_margin_m`` only look at the trajectory up to this time (None: all of it);
     entry times always cover the whole span of ``segs``."""
     K, S = segs.t0_s.shape
@@ -111,9 +112,16 @@ def check(
             ts_free = np.where(ww > 1e-12, -rw / np.where(ww > 1e-12, ww, 1.0), 0.0)
         if extra_m > 0.0 or extra_growth_mps > 0.0:
             cap_x = min(volume.horizontal_extent_m, volume.vertical_extent_m)
-            t_ca = t0p + np.clip(ts_free, 0.0, durp)
-            te_x, _ = entry_exit_times(r, w, volume, durp, infl + np.minimum(extra_m + extra_growth_mps * t_ca, cap_x))
-            np.minimum.at(track_entry_extra, (kk, nn), t0p + te_x)
+            # the stricter test is only asked of candidates that pass the plain one within
+            # margin_horizon_s (the rest stay "entered" at their plain entry time)
+            sel = slice(None)
+            if margin_horizon_s is not None:
+                ok_k = track_entry.min(axis=1) > margin_horizon_s
+                track_entry_extra = np.where(ok_k[:, None], np.inf, track_entry)
+                sel = ok_k[kk]
+            t_ca = t0p[sel] + np.clip(ts_free[sel], 0.0, durp[sel])
+            te_x, _ = entry_exit_times(r[sel], w[sel], volume, durp[sel], infl[sel] + np.minimum(extra_m + extra_growth_mps * t_ca, cap_x))
+            np.minimum.at(track_entry_extra, (kk[sel], nn[sel]), t0p[sel] + te_x)
         else:
             track_entry_extra = track_entry
         # separation statistics, optionally only up to margin_horizon_s

@@ -21,9 +21,9 @@ within ``H`` and no plan active: action ``none``.
   smallest offsets on either side;
 - each held until one of three ends: just past the last conflict, three RS further, or the end
   of the look-ahead (no rejoin inside the window; small penalty);
-- *chains* (second stage, only if nothing in the first stage is clear and side-keeping):
-  lateral ``y1 -> y2`` switching at a third, a half or two thirds of the look-ahead distance --
-  detours that thread a gap.
+- *chains* (second stage, only if no first-stage candidate is clear, resolves the threats and
+  keeps every remembered side): lateral ``y1 -> y2`` and "climb, then sidestep", switching at
+  a third, a half or two thirds of the look-ahead distance -- detours that thread a gap.
 
 Each candidate becomes knots ``entry (s0 + lead, y, h) -> hold end -> rejoin (s + lead, 0, 0)``
 where ``lead`` respects the turn (the eq 9 sidestep length for eq 7's radius, and at most a
@@ -32,37 +32,48 @@ route waypoints become flyable segments (:mod:`trajectory`: arcs and fillets of 
 rate-limited altitude) and are checked against every track in time over ``H2``
 (:mod:`clearance`).
 
-**Choice.** A candidate is *clear* when nothing enters the inflated volume within ``H``. Among
-clear candidates the cheapest wins; cost (metres) = extra path length + altitude change (climb
-and return) + time lost to a slower speed (times cruise speed) + ``side_change_penalty *
-look-ahead distance`` when its side of the route is opposite the side already committed to +
-``RS`` when it does not rejoin inside the window + two robustness terms that make a plan last:
+**Choice.** A candidate is *clear* when nothing enters the inflated volume within ``H`` (the
+hard requirement, as before). Clear candidates are ranked in preference tiers, and the
+cheapest of the first non-empty tier wins:
 
-- ``COMMIT_PENALTY_RS * RS`` when it is not clear with the stricter *commit margin*
-  (``COMMIT_EXTRA_M`` more inflation) within ``H``: a plan is made with spare margin and kept as
-  long as it is clear with the plain margin, so path-following error and track noise do not
-  re-plan it (a margin hysteresis);
-- up to ``FUTURE_PENALTY_RS * RS`` when it enters the volume between ``H`` and ``H2``, the more
-  the sooner: a detour that runs into a threat just beyond the look-ahead (the rest of a head-on
-  encounter, the next obstacle of a field) would have to be re-planned as the window slides.
+1. it *resolves* the threats: no track in conflict on the nominal trajectory enters the volume
+   within ``H2`` (a detour that only pushes the conflict past the look-ahead -- the rest of a
+   head-on, or a slow approach -- would be re-planned as the window slides);
+2. it keeps every remembered pass side (below);
+3. it *lasts*: clear, within ``H + COMMIT_GUARD_FRACTION * H``, of the volume inflated by the
+   *commit margin* ``COMMIT_EXTRA_M + COMMIT_GROWTH_MPS * t`` on top of the plain inflation
+   (``t`` the time of the closest approach: prediction error grows with time, e.g. a radar
+   track's velocity wobbles by 1-2 m/s). Plans are made with this spare margin and kept while
+   clear with the plain one, so path-following error and track noise do not re-plan them.
 
-Per-threat sides (:mod:`sides`): every committed plan records on which side (lateral, and
-above/below) it passes each threat it was made for, for the whole encounter (until that threat
-is behind, diverging and clear, or gone). **A candidate that passes a remembered threat on the
-opposite side is only taken when no side-keeping candidate is clear, first stage and chains
-included** (the old side became infeasible). None clear at all: best effort, the candidate
-maximising the minimum predicted margin (distance minus inflated radius) within ``H``,
-``feasible=False`` and level WARNING.
+in the order (1, 2, 3), (1, 2), (1, 3), (1), (2, 3), (2), (3), none of them. Cost (metres) =
+extra path length + altitude change (climb and return) + time lost to a slower speed (times
+cruise speed) + ``side_change_penalty * look-ahead distance`` when its side of the route is
+opposite the side already committed to + ``RS`` when it does not rejoin inside the window + up to
+``FUTURE_PENALTY_RS * RS`` when it enters the volume of any track between ``H`` and ``H2``, the
+more the sooner (the next obstacle of a field). None clear: best effort, the candidate
+maximising the minimum predicted margin (distance minus inflated radius) within ``H``, sides
+aside, ``feasible=False`` and level WARNING.
+
+**Side rule** (:mod:`sides`). Every committed plan records on which side (lateral; above or
+below) it passes each of its most imminent threats (``MAX_SIDE_TRACKS``), for the whole
+encounter: until that threat is behind, diverging and clear of the volume, or gone -- a restore
+does not end it. A candidate passing a remembered threat on the opposite side is only taken when
+no clear candidate keeps every remembered side (the old side became infeasible: walled off, or
+only deferring the conflict); ``counters["side_reversals"]`` counts those.
 
 **Keep, replace, restore.** While a plan is active its remaining waypoints are re-checked every
-cycle (plain margin, within ``H``, at the speed actually in force). Clear -> ``keep``: a plan is
-never replaced for a cheaper one or for float noise. Not clear -> re-plan from the current
-position under the side rule; the result replaces the plan only if it is different, and a
-best-effort result replaces a (blocked) plan only when it improves the predicted margin by
-``BEST_EFFORT_GAIN_M``. When the nominal "rejoin now" is clear and every track the plan was made
-for is diverging, continuously for ``planner.clear_margin_s``, the danger has passed ->
-``restore``. If the detour becomes blocked while "rejoin now" is clear with the commit margin
-and keeps every remembered side, the route is handed back at once.
+cycle (plain margin, within ``H``, at the speed actually in force). Clear -> ``keep``: a clear
+plan is never replaced, not for a cheaper one and not for float noise. Not clear -> re-plan
+from the current position (the tiers above; the active plan's own offsets are candidates, so
+the plan is extended rather than flipped); the result replaces the plan only if it differs,
+and a best effort replaces a blocked plan only when it improves the predicted margin by
+``BEST_EFFORT_GAIN_M``. The danger has passed -> ``restore``: every track the plan was made for
+is diverging and beyond the volume, and the nominal "rejoin now" lasts (as in tier 3; plain
+clear suffices once the plan has been flown to its end), continuously for
+``planner.clear_margin_s``. If the detour becomes blocked while "rejoin now" lasts and keeps
+every remembered side, the route is handed back at once; otherwise the blocked detour is
+re-planned.
 
 **Cost control.** Tracks that cannot come within reach of anywhere the ownship can be within
 ``H2`` are dropped by a bounding test (:func:`common.prefilter`); the clearance check itself
@@ -362,11 +373,12 @@ class OptimalPlanner:
 
     def _search(
         self, own: OwnState, route: RouteContext, frame: RouteFrame, ta: TrackArrays, v: float, s_conf_end: float,
-        side_idx: NDArray[np.int64],
+        side_idx: NDArray[np.int64], threat_idx: NDArray[np.int64],
     ) -> _Choice | None:
-        """The cheapest clear side-keeping candidate; else the cheapest clear one (a side
-        reversal); else the best effort. ``side_idx``: indices into ``ta`` of the tracks whose
-        pass sides are remembered or are to be committed."""
+        """The cheapest candidate of the first non-empty preference tier (see the module
+        docstring), else the best effort. ``side_idx``: indices into ``ta`` of the tracks whose
+        pass sides are remembered or are to be committed; ``threat_idx``: the tracks in conflict
+        on the nominal trajectory (to be cleared over the whole encounter horizon)."""
         s0, y0 = frame.project(own.pos_ned)
         h0 = own.alt_m - float(frame.alt_at(s0))
         H, H2 = self.horizon_s, self.encounter_horizon_s
@@ -385,6 +397,8 @@ class OptimalPlanner:
             wps_list, segs, clr = self._evaluate(own, route, frame, ta, cands)
             first = clr.first_entry_s
             clear = first > H
+            # clear of the threats being avoided for the whole encounter, not merely deferred
+            resolves = clear & (clr.track_entry_s[:, threat_idx].min(axis=1, initial=np.inf) > H2)
             lasting = clr.track_entry_extra_s.min(axis=1, initial=np.inf) > H + self.commit_guard_s
             late = np.isfinite(first) & clear
             future = np.where(late, np.clip((H2 - first) / max(H2 - H, 1e-6), 0.0, 1.0), 0.0)
@@ -399,15 +413,15 @@ class OptimalPlanner:
                 lateral[ck], vertical[ck], _ = pass_sides(segs.take(ck), ta.pos[side_idx], ta.vel[side_idx])
                 if self.sides:
                     reverses[ck] = self.sides.reversals(keys, lateral[ck], vertical[ck])
-            stages.append((cands, wps_list, clr, cost, clear, reverses, lateral, vertical, lasting, segs))
-            if (clear & ~reverses).any():
-                break  # a clear side-keeping candidate: chains are for threading gaps only
+            stages.append((cands, wps_list, clr, cost, clear, reverses, lateral, vertical, lasting, segs, resolves))
+            if (resolves & ~reverses).any():
+                break  # a side-keeping candidate that resolves the threats: no chains needed
         self.last_candidates = total
         if not stages:
             return None
 
         def choice(st, k: int, feasible: bool) -> _Choice:  # noqa: ANN001
-            cands, wps_list, clr, _, clear, reverses, lateral, vertical, _, segs = st
+            cands, wps_list, clr, _, clear, reverses, lateral, vertical, _, segs, _ = st
             wps, rej = wps_list[k]
             if not clear[k] and side_idx.size:
                 lat_k, vert_k, _ = pass_sides(segs.take(np.array([k])), ta.pos[side_idx], ta.vel[side_idx])
@@ -417,11 +431,13 @@ class OptimalPlanner:
                            min_margin_m=float(clr.min_margin_m[k]), feasible=feasible, reverses=bool(reverses[k]),
                            lateral_m=lateral[k], vertical_m=vertical[k])
 
-        # preference tiers: keeps every remembered side first, then lasts past the guard
-        for keep_sides, lasts in ((True, True), (True, False), (False, True), (False, False)):
+        # preference tiers, all clear within H: resolves the threats over the encounter horizon,
+        # then keeps every remembered side, then lasts (commit margin) past the guard
+        tiers = [(r, k, la) for r in (True, False) for k in (True, False) for la in (True, False)]
+        for resolves, keep_sides, lasts in tiers:
             best = None
             for st in stages:
-                ok = (st[8] if lasts else st[4]) & (~st[5] if keep_sides else True)
+                ok = (st[8] if lasts else st[4]) & (~st[5] if keep_sides else True) & (st[10] if resolves else True)
                 if ok.any():
                     k = int(np.flatnonzero(ok)[np.argmin(st[3][ok])])
                     if best is None or st[3][k] < best[0]:
@@ -476,9 +492,8 @@ class OptimalPlanner:
             nominal_entry = np.where(clr.track_entry_s[0] <= H, clr.track_entry_s[0], np.inf)
             nominal_clear = bool(clr.first_entry_s[0] > H)
             nominal_extra = float(clr.track_entry_extra_s[0].min(initial=np.inf))
-            # the route stays clear with the commit margin past the guard / for the whole encounter
+            # the route stays clear with the commit margin past the guard
             nominal_lasting = nominal_clear and nominal_extra > H + self.commit_guard_s
-            nominal_robust = nominal_clear and not np.isfinite(nominal_extra)
             plan_clear = bool(clr.first_entry_s[1] > H) if self.plan is not None else True
             if self.plan is not None:
                 plan_margin = float(clr.min_margin_m[1])
@@ -487,7 +502,7 @@ class OptimalPlanner:
                 nominal_keeps_sides = not bool(self.sides.reversals(ta.keys[mem_idx], lat[:1], vert[:1])[0])
         else:
             nominal_entry = np.zeros(0)
-            nominal_clear = nominal_lasting = nominal_robust = plan_clear = True
+            nominal_clear = nominal_lasting = plan_clear = True
         threats, level = threat_report(own, ta, nominal_entry, self.alerts, self.cfg.safety)
 
         if self.plan is None:
@@ -512,9 +527,9 @@ class OptimalPlanner:
         if plan_clear:
             # still clear with the plain margin: keep it, however much cheaper a new plan might be
             return Decision(action="keep", plan=self.plan, threats=threats, level=level)
-        if nominal_robust and nominal_keeps_sides:
-            # the detour itself now conflicts while the route is clear with the commit margin for
-            # the whole encounter horizon (and passes every threat on its remembered side): hand back
+        if nominal_lasting and nominal_keeps_sides:
+            # the detour itself now conflicts while the route is clear with the commit margin past
+            # the guard (and passes every threat on its remembered side): hand back at once
             self._end_plan()
             return Decision(action="restore", plan=None, threats=threats, level=level)
         return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin)
@@ -587,7 +602,7 @@ class OptimalPlanner:
         # pass sides matter for the tracks remembered and the most imminent ones this plan is for
         imminent = conflicting[np.argsort(nominal_entry[conflicting])][:MAX_SIDE_TRACKS]
         side_idx = np.union1d(self._memory_indices(ta), imminent).astype(np.int64)
-        found = self._search(own, route, frame, ta, v, s_conf_end, side_idx)
+        found = self._search(own, route, frame, ta, v, s_conf_end, side_idx, conflicting.astype(np.int64))
         if found is None:
             return Decision(action="keep" if self.plan else "none", plan=self.plan, threats=threats, level=ThreatLevel.WARNING)
         if not found.feasible:

@@ -139,3 +139,16 @@ def test_link_decodes_all_valid_traffic_among_mutated_datagrams_over_udp() -> No
             conn.close()
 
     asyncio.run(go())
+
+
+def test_frame_cut_inside_its_signature_does_not_swallow_the_next_datagram() -> None:
+    """Found by the fuzz test: without datagram boundaries, a signed frame cut short inside its
+    13-byte signature (which cannot be checked without a key) took the next packet's first
+    bytes as its signature, and the next packet was lost."""
+    signed = Sender(system_id=1, component_id=1, signing_key=bytes(32))
+    signed.set_signing_time(1.7e9)
+    cut = signed.encode(Heartbeat(type=1, autopilot=3))[:-5]
+    nxt = marker(1_000_001, Sender(system_id=1, component_id=1))
+    p = Parser()
+    assert p.feed(cut, end_of_datagram=True) == [] and p.stats.truncated_bytes > 0
+    assert [m.custom_mode for m in p.feed(nxt, end_of_datagram=True)] == [1_000_001]

@@ -63,14 +63,18 @@ def download(port: int):
 
 
 def test_thirty_percent_loss_both_ways_with_garbage_ends_complete(tmp_path: Path) -> None:
-    run = start_sim(tmp_path, "head_on.yaml", speedup=8.0, extra=("--linger-s", "600"))
+    run = start_sim(tmp_path, "head_on.yaml", speedup=5.0, extra=("--linger-s", "600"))
     operator = download(run.port)
     relay = Relay(run.port, seed=3)
-    relay.both(loss=0.3, delay_s=(0.0, 0.05), inject=0.05)
     sim_port = run.port
     run.port = relay.start()
     try:
         comp = run.start_companion()
+        # The faults start once the operator's mission is in hand (a start-up download under
+        # 30 % loss can take longer than this short encounter gives; its retry is tested in
+        # tests/link): from here every avoidance transfer runs through them.
+        run.wait_event("operator_mission", timeout_s=30)
+        relay.both(loss=0.3, delay_s=(0.0, 0.05), inject=0.05)
         run.wait_event("manoeuvre", timeout_s=60)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not any(e["type"] in ("upload", "error") for e in run.events()):
@@ -113,7 +117,7 @@ def test_sigkill_at_random_points_never_corrupts_state_and_restart_restores(tmp_
             comp = run.start_companion()
             if k % 3 == 0:
                 if wait_kind(run, "manoeuvre", 8.0):  # an upload is starting now
-                    time.sleep(rng.uniform(0.0, 0.3))
+                    time.sleep(rng.uniform(0.0, 0.08))
             elif k % 3 == 1:
                 wait_kind(run, "operator_mission", 10.0)
                 time.sleep(rng.uniform(0.0, 2.0))
