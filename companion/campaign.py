@@ -241,10 +241,40 @@ def reduce_chunks(spec: CampaignSpec, chunks: dict[tuple[int, int], ChunkResult]
     return {s: {f: np.concatenate([chunks[c][s][f] for c in order]) for f in FIELDS} for s in spec.strategies}
 
 
-def campaign_metrics(spec: CampaignSpec, cols: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, Any]]:
-    from companion.eval.metrics import encounter_metrics_from_columns
+class ColumnRecords(Sequence[dict[str, Any]]):
+    """The columns viewed as the per-encounter records :func:`companion.eval.metrics.encounter_metrics`
+    reads (``record["runs"][strategy][field]``), without materialising a dict per encounter."""
 
-    return {s: encounter_metrics_from_columns(cols, s) for s in spec.strategies if s != "none"}
+    class _Runs:
+        __slots__ = ("cols", "i")
+
+        def __init__(self, cols: dict[str, dict[str, np.ndarray]], i: int) -> None:
+            self.cols, self.i = cols, i
+
+        def __getitem__(self, strategy: str) -> dict[str, Any]:
+            c = self.cols[strategy]
+            return {f: c[f][self.i].item() for f in c}
+
+    def __init__(self, cols: dict[str, dict[str, np.ndarray]]) -> None:
+        self.cols = cols
+        self.n = len(next(iter(next(iter(cols.values())).values())))
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: Any) -> Any:  # noqa: ANN401 - Sequence protocol
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(self.n))]
+        if not -self.n <= i < self.n:
+            raise IndexError(i)
+        return {"runs": ColumnRecords._Runs(self.cols, i % self.n)}
+
+
+def campaign_metrics(spec: CampaignSpec, cols: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, Any]]:
+    from companion.eval.metrics import encounter_metrics
+
+    records = ColumnRecords(cols)
+    return {s: encounter_metrics(records, s) for s in spec.strategies if s != "none"}
 
 
 def worst_encounters(spec: CampaignSpec, cols: dict[str, dict[str, np.ndarray]], k: int) -> list[dict[str, Any]]:
@@ -256,16 +286,32 @@ def worst_encounters(spec: CampaignSpec, cols: dict[str, dict[str, np.ndarray]],
              "nmac": bool(cols[equipped]["nmac"][i]), "los": bool(cols[equipped]["los"][i])} for i in idx]
 
 
+def scenario_to_dict(scenario: Any) -> dict[str, Any]:
+    """A scenario as the plain mapping a scenario file holds (round-trips through
+    ``sim_vehicle.scenario.scenario_from_dict``)."""
+
+    def plain(v: Any) -> Any:
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items() if x is not None}
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        if isinstance(v, (np.floating, np.integer)):
+            return v.item()
+        return v
+
+    return plain(dataclasses.asdict(scenario))
+
+
 def write_worst_scenarios(out: Path, spec: CampaignSpec, worst: list[dict[str, Any]]) -> list[Path]:
     import yaml
 
-    from companion.eval.encounters import encounter_scenario_data, sample_encounter
+    from companion.eval.encounters import encounter_scenario, sample_encounter
 
     folder = out / "worst"
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
     for rank, w in enumerate(worst, start=1):
-        data = encounter_scenario_data(sample_encounter(w["index"], spec.seed, spec.variant))
+        data = scenario_to_dict(encounter_scenario(sample_encounter(w["index"], spec.seed, spec.variant)))
         path = folder / f"worst-{rank:02d}-enc{w['index']}.yaml"
         header = (f"# Campaign seed {spec.seed}, variant {spec.variant}, encounter {w['index']}: "
                   f"{w['strategy']} min separation {w['min_distance_m']:.1f} m "
