@@ -51,6 +51,7 @@ import contextlib
 import json
 import logging
 import math
+import os
 import signal
 import struct
 import time
@@ -885,6 +886,29 @@ class CompanionService:
 # CLI entry
 
 
+def preflight(cfg: CompanionConfig, events_path: str | None) -> str | None:
+    """Check the files the service must write before touching the vehicle: a state file that
+    cannot be written would otherwise surface only at the first avoidance. Returns the problem
+    as one line, or None."""
+    state_dir = Path(cfg.mission.state_file).resolve().parent
+    try:
+        state_dir.mkdir(parents=True, exist_ok=True)
+        probe = state_dir / f".companion-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        return f"mission.state_file {cfg.mission.state_file}: directory not writable ({exc.strerror or exc})"
+    for what, path in (("--events / logging.events_file", events_path or cfg.logging.events_file),
+                       ("mavlink.tlog_file", cfg.mavlink.tlog_file)):
+        if path:
+            try:
+                with open(path, "ab"):
+                    pass
+            except OSError as exc:
+                return f"{what} {path}: cannot write ({exc.strerror or exc})"
+    return None
+
+
 def run_from_cli(cfg: CompanionConfig, args: argparse.Namespace) -> int:
     logging.basicConfig(level=getattr(logging, cfg.logging.level), format="%(asctime)s %(levelname)s %(name)s: %(message)s",
                         datefmt="%H:%M:%S")
@@ -896,7 +920,12 @@ def run_from_cli(cfg: CompanionConfig, args: argparse.Namespace) -> int:
     except LinkError as exc:
         log.error("%s", exc)
         return 1
-    service = CompanionService(cfg, url=url, events_path=getattr(args, "events", None))
+    events_path = getattr(args, "events", None)
+    problem = preflight(cfg, events_path)
+    if problem is not None:
+        log.error("%s", problem)
+        return 1
+    service = CompanionService(cfg, url=url, events_path=events_path)
 
     async def main() -> int:
         stop = asyncio.Event()

@@ -137,3 +137,13 @@ def test_fuzzed_config_either_loads_or_raises_config_error(data: dict) -> None:
         assert "\n" not in msg
     else:
         assert isinstance(cfg, CompanionConfig)
+
+
+def test_service_refuses_an_unwritable_state_file_before_connecting(tmp_path: Path) -> None:
+    p = tmp_path / "c.yaml"
+    p.write_text("mission:\n  state_file: /proc/no-such-dir/state.json\n")
+    proc = subprocess.run([sys.executable, "-m", "companion", "--config", str(p), "--connect", "udpout:127.0.0.1:9"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert "mission.state_file" in proc.stderr and "not writable" in proc.stderr
+    assert "Traceback" not in proc.stderr
