@@ -68,7 +68,9 @@ def _p(x: float | None) -> str:
 
 
 def markdown(res: dict[str, Any], command: str = "") -> str:
-    lines = [f"### Encounter sets ({res['n']} encounters per variant, seed {res['seed']})", ""]
+    per = res.get("n_per_variant")
+    counts = ", ".join(f"{n} {v}" for v, n in per.items()) if per else f"{res['n']} encounters per variant"
+    lines = [f"### Encounter sets ({counts}, seed {res['seed']})", ""]
     if command:
         lines += [f"Command: `{command}`", ""]
     sv = res["safety_volume"]

@@ -94,8 +94,7 @@ def main(argv: list[str] | None = None) -> int:
             encs["variants"].update(more["variants"])
             encs["n_per_variant"] = {"straight": n_straight, "manoeuvring": n_variant, "degraded": n_variant}
         enc_bench.write(encs, out, command)
-        sections.append(enc_bench.markdown(encs).replace(f"({n_straight} encounters per variant",
-                                                        f"({n_straight} straight, {n_variant} per other variant"))
+        sections.append(enc_bench.markdown(encs))
     if "perf" not in skip:
         p = perf_bench.run(quick=args.quick)
         tmp = out / "perf.json.tmp"
