@@ -113,3 +113,19 @@ def test_worst_encounters_are_replayable_scenarios(tmp_path: Path, reference: tu
     for f in files:
         sc = load_scenario(f)
         assert sc.traffic and sc.mission
+
+
+def test_runs_against_a_scheduler_address(tmp_path: Path, reference: tuple) -> None:
+    """The same command against an existing cluster (here a local one on loopback) via its address."""
+    from distributed import LocalCluster
+
+    spec, metrics, _ = reference
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                      host="127.0.0.1", silence_logs=40) as cluster:
+        from companion.cli import main
+
+        rc = main(["campaign", "--encounters", str(N), "--seed", "3", "--chunk-size", "2",
+                   "--scheduler", cluster.scheduler_address, "--out", str(tmp_path)])
+    assert rc == 0
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    assert json.loads(json.dumps(metrics, default=str)) == doc["metrics"]
