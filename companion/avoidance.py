@@ -114,9 +114,21 @@ class AvoidanceCore:
         return cur if cur < len(self.operator_items) else None
 
     # ------------------------------------------------------------------ one decision cycle
-    def cycle(self, now: float, own: OwnState, vehicle_current_seq: int) -> CycleResult:
+    def cycle(self, now: float, own: OwnState, vehicle_current_seq: int, *, mission_complete: bool = False) -> CycleResult:
+        """One decision. ``mission_complete``: the vehicle reached the last item of the mission it
+        flies; with an avoidance active that mission is ours, so the operator's goes back at once
+        (current = its last item) rather than being left on the vehicle after the flight."""
         tracks = self.tracker.predict(now)
         events: list[dict[str, Any]] = []
+        if mission_complete and self.active is not None and self.operator_items is not None:
+            if self.wanted is not None and self.wanted.kind == "restore":
+                return CycleResult(decision=None, change=None, events=(), tracks=tracks)
+            items, cur = restore_mission(self.operator_items, self.active, len(self.active.items) - 1)
+            change = MissionChange(kind="restore", items=tuple(items), current_seq=cur,
+                                   speed_mps=self.active.restore_speed_mps)
+            self.wanted = change
+            self._reset_planner()
+            return CycleResult(decision=None, change=change, events=(), tracks=tracks)
         op_cur = self.operator_current(vehicle_current_seq)
         if op_cur is None or self.operator_items is None:
             return CycleResult(decision=None, change=None, events=(), tracks=tracks)

@@ -153,7 +153,9 @@ class _Loop:
         own = self.sim.own_state()
         for rep in self.sim.reports_due():
             self.core.on_report(rep, now, own)
-        result = self.core.cycle(now, own, int(self.sim.current_seq))
+        # Completed while flying our avoidance: the operator's mission goes back (as the service does).
+        complete = bool(self.sim.completed) and self.core.active is not None
+        result = self.core.cycle(now, own, int(self.sim.current_seq), mission_complete=complete)
         self.events.extend(result.events)
         if result.decision is not None and result.decision.action != "none":
             self.decisions.append((now, result.decision))
@@ -170,7 +172,7 @@ class _Loop:
         t = 0.0
         k = 0
         self.cycle(t)
-        while t < duration - 1e-9 and not self.sim.completed:
+        while t < duration - 1e-9 and not (self.sim.completed and self.core.active is None and self.pending is None):
             t_next = min((k + 1) * cycle_s, duration)
             if self.pending is not None and self.pending[0] < t_next - 1e-9:
                 self.sim.step(self.pending[0] - t)
@@ -182,7 +184,7 @@ class _Loop:
             own = self.sim.own_state()
             self.max_dev = max(self.max_dev, _distance_to_polyline((own.north_m, own.east_m), self.poly))
             self.apply_pending(t)
-            if not self.sim.completed:
+            if not self.sim.completed or self.core.active is not None:
                 self.cycle(t)
         summary = dict(self.sim.summary())
         summary["strategy"] = self.strategy

@@ -678,7 +678,10 @@ class CompanionService:
                 self.cycle_lateness_s.append(lateness)  # how late a scheduled cycle started
             t0 = time.perf_counter()
             try:
-                result = self.core.cycle(now, self.own, self.current_seq)
+                active = self.core.active
+                complete = (active is not None and self.reached_seq is not None
+                            and self.reached_seq >= len(active.items) - 1)
+                result = self.core.cycle(now, self.own, self.current_seq, mission_complete=complete)
             except Exception as exc:  # noqa: BLE001 - keep deciding on the next cycle
                 self.counters.internal_errors += 1
                 log.exception("decision cycle failed; carrying on")
@@ -820,6 +823,7 @@ class CompanionService:
         if change.speed_mps is not None:
             self._command(MAV_CMD_DO_CHANGE_SPEED, 0.0, float(change.speed_mps), -1.0)
         self._expected_total = expected_total(list(change.items), self.flavour)
+        self.reached_seq = None  # progress through the previous mission means nothing in this one
         ev = self.core.applied(change, self._now())
         ev["transfer_s"] = round(loop.time() - t0, 3)
         self._event(ev)

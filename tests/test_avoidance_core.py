@@ -95,3 +95,15 @@ def test_no_mission_no_decision() -> None:
     c = AvoidanceCore(CompanionConfig(), home=HOME)
     r = c.cycle(0.0, own_at(0.0), vehicle_current_seq=1)
     assert r.decision is None and r.change is None
+
+
+def test_mission_completed_on_our_avoidance_hands_the_operator_mission_back() -> None:
+    c = core()
+    t, r = first_change(c)
+    c.applied(r.change, t + 0.3)
+    done = c.cycle(t + 60.0, own_at(t + 60.0), vehicle_current_seq=len(r.change.items) - 1, mission_complete=True)
+    assert done.change is not None and done.change.kind == "restore"
+    assert len(done.change.items) == len(operator_mission())
+    assert done.change.current_seq == len(operator_mission()) - 1  # the operator's last item
+    again = c.cycle(t + 60.5, own_at(t + 60.5), vehicle_current_seq=len(r.change.items) - 1, mission_complete=True)
+    assert again.change is None  # one restore in flight is enough

@@ -27,7 +27,7 @@ within ``H`` and no plan active: action ``none``.
 
 Each candidate becomes knots ``entry (s0 + lead, y, h) -> hold end -> rejoin (s + lead, 0, 0)``
 where ``lead`` respects the turn (the eq 9 sidestep length for eq 7's radius, and at most a
-50-degree intercept) and the climb/descent rate (with 20% spare). The knots and the following
+50-degree intercept, 75 for a multirotor) and the climb/descent rate (with 20% spare). The knots and the following
 route waypoints become flyable segments (:mod:`trajectory`: arcs and fillets of the turn radius,
 rate-limited altitude) and are checked against every track in time over ``H2``
 (:mod:`clearance`).
@@ -108,6 +108,7 @@ from companion.planner.sides import SideMemory, pass_sides
 from companion.planner.trajectory import VehicleLimits, sidestep
 
 MAX_INTERCEPT_RAD = math.radians(50.0)  # steepest planned crossing angle onto an offset line
+MAX_INTERCEPT_MULTIROTOR_RAD = math.radians(75.0)  # a multirotor can fly (almost) sideways
 CLIMB_SPARE = 0.8  # plan climbs/descents at this fraction of the rate limit
 NO_REJOIN_PENALTY_RS = 1.0  # cost (in RS) of a candidate that does not rejoin inside the window
 ALT_WEIGHT = 1.0  # cost per metre of altitude change (each way)
@@ -172,6 +173,7 @@ class OptimalPlanner:
         )
         self.commit_extra_m = min(COMMIT_EXTRA_M, self.volume.horizontal_extent_m, self.volume.vertical_extent_m)
         self.commit_guard_s = COMMIT_GUARD_FRACTION * cfg.safety.lookahead_s
+        self._max_intercept_rad = MAX_INTERCEPT_MULTIROTOR_RAD if cfg.vehicle.type == "multirotor" else MAX_INTERCEPT_RAD
         self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0}
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
         self._v_force = self.limits.cruise_speed_mps  # speed the vehicle holds (m/s)
@@ -191,7 +193,7 @@ class OptimalPlanner:
         r = self.limits.turn_radius_m(v)
         lead = 0.0
         if abs(dy) > OFFSET_EPS_M:
-            lead = max(sidestep(abs(dy), r, v).along_m, abs(dy) / math.tan(MAX_INTERCEPT_RAD))
+            lead = max(sidestep(abs(dy), r, v).along_m, abs(dy) / math.tan(self._max_intercept_rad))
         if abs(dh) > OFFSET_EPS_M:
             rate = (self.limits.max_climb_mps if dh > 0 else self.limits.max_descent_mps) * CLIMB_SPARE
             lead = max(lead, abs(dh) / rate * v)

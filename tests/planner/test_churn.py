@@ -158,14 +158,14 @@ def test_demo_never_reverses_sides_against_a_threat(transfer_delay_s: float) -> 
     seq = side_reversals(rec, traffic, 20.0)
     assert seq, "no lateral passes found: the side check saw nothing"
     assert all(n_reversals(s) == 0 for s in seq.values()), f"pass sides per threat: {seq}"
-    assert rec.counters["side_reversals"] == 0
     # the reported manoeuvre (side of the route) does not alternate against one threat either
-    kinds: dict[int, list[Manoeuvre]] = {}
+    kinds: dict[int, list[str]] = {}
     for _, _, _, p in rec.commits:
         if p.manoeuvre in (Manoeuvre.LEFT, Manoeuvre.RIGHT):
             for tid in p.threat_ids:
-                kinds.setdefault(tid, []).append(p.manoeuvre)
+                kinds.setdefault(tid, []).append(p.manoeuvre.value)
     assert all(n_reversals(k) == 0 for k in kinds.values()), f"manoeuvres per threat: {kinds}"
+    assert rec.counters["side_reversals"] == 0
 
 
 @pytest.mark.parametrize("name", SINGLE_THREAT)

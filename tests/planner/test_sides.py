@@ -7,7 +7,7 @@ from helpers import north_route, own, tracks
 
 from companion.config import CompanionConfig, config_from_dict
 from companion.planner import make_planner
-from companion.planner.common import path_vertices, segments_for
+from companion.planner.common import segments_for
 from companion.planner.sides import SideMemory, pass_sides
 from companion.planner.trajectory import VehicleLimits
 
@@ -30,7 +30,7 @@ def test_pass_side_signs_for_obstacle_head_on_and_overhead():
     lat, vert, t = pass_sides(segs, pos, vel)
     # passing east of something on the route (we go right of it): > 0, by the lateral miss
     assert lat[0, 0] > 0 and lat[1, 0] < 0
-    assert abs(lat[0, 0]) == np.float64(200.0) or abs(abs(lat[0, 0]) - 200.0) < 1.0
+    assert abs(lat[0, 0] - 200.0) < 1.0
     # the same convention for a head-on intruder
     assert lat[0, 1] > 0 and lat[1, 1] < 0
     assert abs(t[0, 1] - 2400.0 / 50.0) < 1.0
