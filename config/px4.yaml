@@ -24,8 +24,7 @@ safety:
 
 vehicle:
   type: multirotor
-  cruise_speed_mps: 5.0       # MPC_XY_CRUISE. Known issue: at 5 m/s the planner re-plans (and uploads)
-                              # every cycle during a fast head-on; 8 m/s and up it uploads once (docs/deployment.md)
+  cruise_speed_mps: 5.0       # MPC_XY_CRUISE
   min_speed_mps: 0.0
   max_speed_mps: 12.0         # MPC_XY_VEL_MAX
   max_bank_deg: 35.0          # MPC_TILTMAX_AIR 45 deg, less a margin

@@ -85,9 +85,7 @@ def test_preset_avoidance_is_one_upload(name: str) -> None:
     assert Counter(e["type"] for e in result.events)["upload"] == 1
 
 
-@pytest.mark.xfail(strict=False, reason="known planner behaviour (not the preset): at a 5 m/s cruise the optimal "
-                   "planner re-plans every cycle for ~12 s (24 uploads) on this head-on; at 6 m/s and above it "
-                   "makes one upload. Reported to the planner's owner.")
 def test_px4_preset_avoidance_is_one_upload() -> None:
+    # Once a regression (the planner re-planned every cycle at PX4's 5 m/s stock cruise).
     result = run_scenario(_head_on_for(_load("px4")), _load("px4"), flavour="px4", record_truth=False)
     assert Counter(e["type"] for e in result.events)["upload"] <= 2
