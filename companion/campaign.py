@@ -37,6 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from companion.atomic_file import write_atomic
+
 #: Per-encounter outcome fields kept for every strategy (what the metrics need).
 FIELDS: dict[str, Any] = {
     "nmac": np.bool_,
@@ -117,12 +119,7 @@ def save_chunk(out: Path, spec: CampaignSpec, start: int, stop: int, result: Chu
     arrays = {f"{s}/{f}": a for s, fields in result.items() for f, a in fields.items()}
     buf = io.BytesIO()
     np.savez(buf, __meta__=np.array(json.dumps({"spec": spec.identity(), "start": start, "stop": stop})), **arrays)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(buf.getvalue())
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    write_atomic(path, buf.getvalue())
     return path
 
 
@@ -317,9 +314,7 @@ def write_worst_scenarios(out: Path, spec: CampaignSpec, worst: list[dict[str, A
                   f"{w['strategy']} min separation {w['min_distance_m']:.1f} m "
                   f"(unequipped {w['unequipped_min_distance_m']:.1f} m).\n"
                   f"# Replay: companion simulate --scenario {path.name}   or   sim-vehicle --scenario {path.name}\n")
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(header + yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
-        os.replace(tmp, path)
+        write_atomic(path, header + yaml.safe_dump(data, sort_keys=False))
         paths.append(path)
     return paths
 
@@ -355,7 +350,5 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, executor: str = "dask",
                             computed_chunks=len(todo), resumed_chunks=resumed)
     doc = {"spec": spec.identity(), "metrics": metrics, "worst": worst, "wall_s": round(result.wall_s, 3),
            "computed_chunks": len(todo), "resumed_chunks": resumed}
-    tmp = out / ".metrics.json.tmp"
-    tmp.write_text(json.dumps(doc, indent=1, default=str), encoding="utf-8")
-    os.replace(tmp, out / "metrics.json")
+    write_atomic(out / "metrics.json", json.dumps(doc, indent=1, default=str))
     return result

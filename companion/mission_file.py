@@ -12,13 +12,11 @@ Writing is atomic (temporary file + rename): a failed write never leaves half a 
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from companion.atomic_file import write_atomic
 from companion.model import MissionItem
 
 HEADER = "QGC WPL 110"
@@ -130,18 +128,7 @@ def write_mission_file(path: str | Path, items: Sequence[MissionItem]) -> None:
     """Write atomically: a temporary file in the same directory, fsync, rename."""
     p = Path(path)
     text = format_mission(items)
-    directory = p.parent if str(p.parent) else Path(".")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(directory))
+        write_atomic(p, text)
     except OSError as exc:
-        raise MissionFileError(str(p), None, f"cannot write: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
         raise MissionFileError(str(p), None, f"cannot write: {exc.strerror or exc}") from None

@@ -15,13 +15,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from companion.atomic_file import write_atomic
 from companion.config import ConfigError, load_config
 
 
@@ -43,31 +42,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="sim seconds between a decision and the new mission taking effect (default 0.3)")
 
 
-def _atomic_write(path: str | Path, chunks: Iterable[str]) -> None:
-    p = Path(path)
-    directory = p.parent if str(p.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            for chunk in chunks:
-                fh.write(chunk)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def write_json(path: str | Path, obj: Any) -> None:
-    _atomic_write(path, [json.dumps(obj, indent=2, sort_keys=False), "\n"])
+    write_atomic(path, [json.dumps(obj, indent=2, sort_keys=False), "\n"])
 
 
 def write_json_lines(path: str | Path, rows: Iterable[dict[str, Any]]) -> None:
-    _atomic_write(path, (json.dumps(r, separators=(",", ":")) + "\n" for r in rows))
+    write_atomic(path, (json.dumps(r, separators=(",", ":")) + "\n" for r in rows))
 
 
 def _check_writable(path: str | None, flag: str) -> None:

@@ -11,15 +11,14 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
 import signal
 import sys
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from companion.config import ConfigError
+from companion.atomic_file import write_atomic  # a shared leaf, like companion.geo
 from sim_vehicle.autopilot import Autopilot
 from sim_vehicle.endpoint import Endpoint, LinkURL, parse_url
 from sim_vehicle.mission_store import FLAVOURS
@@ -47,24 +46,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sim seconds to keep running after the mission is complete (default 5)")
     p.add_argument("--system-id", type=int, default=1, metavar="ID", help="MAVLink system id (default 1)")
     return p
-
-
-def write_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same directory and a rename."""
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(p.parent or Path(".")))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def write_outputs(sim: VehicleSim, truth: str | None, summary: str | None) -> dict[str, Any]:
