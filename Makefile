@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
-.PHONY: demo test bench bench-quick clean venv
+.PHONY: demo test test-quick test-autopilot bench bench-quick clean venv
 
 venv: $(STAMP)
 
@@ -19,9 +19,19 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/companion demo --out out
 
-## make test: install everything and run the test suite
+## make test: install everything and run the test suite (with the real-autopilot lane when
+## ArduPilot / PX4 SITL are found: ARDUPILOT_SITL_DIR, PX4_SITL_DIR; docs/deployment.md)
 test: $(STAMP)
-	$(PY) -m pytest -q
+	@$(PY) -m pytest -q $(PYTEST_ARGS); rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests (exit 5): a broken suite" >&2; fi; exit $$rc
+
+## make test-quick: the development lane, without the tests that start processes or SITL
+test-quick: $(STAMP)
+	$(PY) -m pytest -q -m "not slow" $(PYTEST_ARGS)
+
+## make test-autopilot: only the real-autopilot lane (ArduPilot Plane/Copter, PX4 quad/plane SITL)
+test-autopilot: $(STAMP)
+	$(PY) -m pytest -q tests/autopilot tests/deploy/test_deploy_presets.py --durations=0 $(PYTEST_ARGS)
 
 ## make bench: the full evaluation campaign (Table 1, 100k encounters, performance) into out/bench/ (hours)
 bench: $(STAMP)

@@ -14,7 +14,7 @@ import shutil
 import tempfile
 import time
 
-from companion.campaign import CampaignSpec, run_campaign
+from companion.sim.campaign import CampaignSpec, run_campaign
 
 
 def main() -> int:

@@ -1,12 +1,13 @@
 """Benchmark of conflict detection: ``python -m bench.detect [--quick] [--json FILE]``.
 
-For N = 1 ... 10,000 tracks it times :func:`companion.detection.detect_conflicts` (sphere and
+For N = 1 ... 10,000 tracks it times :func:`companion.core.detection.detect_conflicts` (sphere and
 cylinder volumes) and, as a floor, one bare numpy dot product over the same ``(N, 3)`` arrays
 (``np.einsum('ij,ij->i', pos, vel)``). Floor and detection are timed in interleaved repeats so
 that both see the same machine load (the machine may be shared); medians are reported.
 Also times :func:`entry_exit_times` on a planner-shaped ``(K, S, N)`` problem for reference.
 
-Target (issue): 10,000 tracks in under 2 ms, within 5x of the floor.
+Targets: 10,000 tracks in under 2 ms and within 3x of the floor; 100 tracks within 10x of the
+floor (where a fixed per-call cost dominates).
 """
 
 from __future__ import annotations
@@ -22,12 +23,14 @@ from typing import Callable
 
 import numpy as np
 
-from companion.detection import SafetyVolume, detect_conflicts, entry_exit_times
+from companion.core.detection import SafetyVolume, detect_conflicts, entry_exit_times
 
 SIZES = (1, 10, 100, 1_000, 10_000)
 TARGET_N = 10_000
 TARGET_MS = 2.0
-TARGET_RATIO = 5.0
+TARGET_RATIO = 3.0
+TARGET_SMALL_N = 100
+TARGET_SMALL_RATIO = 10.0
 
 
 def _scene(n: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -120,6 +123,8 @@ def run(quick: bool = False) -> dict:
     target_row = next(r for r in rows if r["n_tracks"] == TARGET_N)
     worst_ratio = max(target_row["sphere_ratio"], target_row["cylinder_ratio"])
     worst_ms = max(target_row["sphere_us"], target_row["cylinder_us"]) / 1000.0
+    small_row = next(r for r in rows if r["n_tracks"] == TARGET_SMALL_N)
+    worst_small = max(small_row["sphere_ratio"], small_row["cylinder_ratio"])
     return {
         "benchmark": "detect",
         "quick": quick,
@@ -143,6 +148,10 @@ def run(quick: bool = False) -> dict:
             "worst_ratio": worst_ratio,
             "time_met": worst_ms < TARGET_MS,
             "ratio_met": worst_ratio <= TARGET_RATIO,
+            "small_n_tracks": TARGET_SMALL_N,
+            "small_max_ratio": TARGET_SMALL_RATIO,
+            "small_worst_ratio": worst_small,
+            "small_ratio_met": worst_small <= TARGET_SMALL_RATIO,
         },
     }
 
@@ -166,7 +175,8 @@ def format_table(res: dict) -> str:
     lines.append(
         f"target N={t['n_tracks']}: worst {t['worst_ms']:.3f} ms (< {t['max_ms']} ms: "
         f"{'met' if t['time_met'] else 'MISSED'}), worst ratio {t['worst_ratio']:.2f} "
-        f"(<= {t['max_ratio']}: {'met' if t['ratio_met'] else 'MISSED'})"
+        f"(<= {t['max_ratio']}: {'met' if t['ratio_met'] else 'MISSED'}); N={t['small_n_tracks']}: worst ratio "
+        f"{t['small_worst_ratio']:.2f} (<= {t['small_max_ratio']}: {'met' if t['small_ratio_met'] else 'MISSED'})"
     )
     return "\n".join(lines)
 

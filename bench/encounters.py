@@ -1,7 +1,7 @@
 """Encounter-set safety metrics: ``python -m bench.encounters [--n N] [--variants ...] [--out DIR]``.
 
 Flies ``N`` seeded pairwise encounters per variant (``straight``, ``manoeuvring``,
-``degraded``; see ``companion/eval/encounters.py``) with every strategy (``none`` is the paired
+``degraded``; see ``companion/sim/eval/encounters.py``) with every strategy (``none`` is the paired
 unequipped baseline) on ``--workers`` processes, and writes ``encounters.json``,
 ``encounters.md`` and ``encounters.png`` (equipped versus unequipped miss distance) into DIR.
 Progress and ETA go to stderr. Exit status 0; thresholds are checked by ``bench.run --check``.
@@ -18,9 +18,9 @@ from typing import Any
 
 from bench.evalpool import default_workers, pmap
 from companion.config import CompanionConfig
-from companion.eval.encounters import VARIANTS
-from companion.eval.metrics import encounter_metrics, target_verdicts
-from companion.eval.runner import STRATEGIES, run_encounter
+from companion.sim.eval.encounters import VARIANTS
+from companion.sim.eval.metrics import encounter_metrics, target_verdicts
+from companion.sim.eval.runner import STRATEGIES, run_encounter
 
 
 def run(n: int, *, variants: tuple[str, ...] = VARIANTS, strategies: tuple[str, ...] = STRATEGIES, seed: int = 1,

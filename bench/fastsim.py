@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from companion.config import CompanionConfig, ConfigError
-from companion.fastsim import run_scenario
+from companion.sim.fastsim import run_scenario
 from sim_vehicle.scenario import load_scenario, scenario_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]

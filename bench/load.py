@@ -2,7 +2,7 @@
 
     python -m bench.load [--tracks 10000] [--telemetry-hz 5000] [--duration-s 30]
 
-The service (companion.service.CompanionService, in this process, ``udpin:127.0.0.1:0``) flies
+The service (companion.runtime.service.CompanionService, in this process, ``udpin:127.0.0.1:0``) flies
 with the in-process fake autopilot of tests/reliability (heartbeat, position at 10 Hz, mission
 protocol). A second *process* floods the service from its own socket with the vehicle's system
 id: ``--tracks`` ADS-B aircraft each reported at 1 Hz (random positions within 40 km of home,
@@ -11,7 +11,8 @@ use (ATTITUDE, VFR_HUD, SYS_STATUS). After ``--duration-s`` the flood stops and 
 for the tracks to age out (``tracking.drop_after_s``).
 
 Prints: messages decoded per second, the decision cycle's compute time p99 and its start
-lateness p99 against the period, cycle overruns, peak RSS of the service process, the largest
+lateness p99 against the period, cycle overruns, the service process's RSS at the start of the flood and its sampled peak and
+growth during it, the largest
 track count, tracks left after the drop timeout, bus drops. ``run_load`` returns the same
 (the CI test in tests/reliability runs a small one).
 """
@@ -22,7 +23,6 @@ import argparse
 import asyncio
 import math
 import multiprocessing as mp
-import resource
 import socket
 import sys
 import tempfile
@@ -31,17 +31,18 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-for sub in ("tests/reliability", "tests/mission_protocol"):
-    if str(ROOT / sub) not in sys.path:
-        sys.path.insert(0, str(ROOT / sub))
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))  # the load bench drives the tests' FakeVehicle (tests/fakes)
+
+from bench.soak import rss_mib  # noqa: E402 - after the path fix-up above
 
 
 def _flood(port: int, tracks: int, telemetry_hz: float, duration_s: float, ready: Any) -> None:
     """Child process: send the flood to 127.0.0.1:port, paced in 10 ms ticks."""
     import random
 
-    from companion.codec import AdsbVehicle, Attitude, Sender, SysStatus, VfrHud
-    from companion.geo import GeoOrigin, local_to_geodetic
+    from companion.mavlink.codec import AdsbVehicle, Attitude, Sender, SysStatus, VfrHud
+    from companion.core.geo import GeoOrigin, local_to_geodetic
 
     origin = GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0)
     rng = random.Random(1)
@@ -89,8 +90,8 @@ def _flood(port: int, tracks: int, telemetry_hz: float, duration_s: float, ready
 def run_load(tracks: int = 10000, telemetry_hz: float = 5000.0, duration_s: float = 30.0, *,
              drop_after_s: float = 10.0, verbose: bool = False) -> dict[str, Any]:
     from companion.config import config_from_dict
-    from companion.service import CompanionService, percentile
-    from fake_vehicle import FakeVehicle
+    from companion.runtime.service import CompanionService, percentile
+    from tests.fakes.vehicle import FakeVehicle
 
     async def go() -> dict[str, Any]:
         tmp = Path(tempfile.mkdtemp(prefix="load-"))
@@ -122,6 +123,7 @@ def run_load(tracks: int = 10000, telemetry_hz: float = 5000.0, duration_s: floa
         await asyncio.get_running_loop().run_in_executor(None, ready.wait, 30)
         svc.cycle_times_s.clear()
         svc.cycle_lateness_s.clear()
+        rss_start = rss_peak = rss_mib()
         msgs0 = svc.link.conn.stats.messages_in
         t0 = time.monotonic()
         tracks_max = 0
@@ -129,6 +131,7 @@ def run_load(tracks: int = 10000, telemetry_hz: float = 5000.0, duration_s: floa
         while proc.is_alive():
             await asyncio.sleep(0.5)
             tracks_max = max(tracks_max, len(svc.core.tracker))
+            rss_peak = max(rss_peak, rss_mib())
             if verbose:
                 print(f"  t {time.monotonic() - t0:5.1f} s: tracks {len(svc.core.tracker):6d}, "
                       f"cycle p99 {1e3 * percentile(svc.cycle_times_s, 99):7.1f} ms", flush=True)
@@ -151,7 +154,10 @@ def run_load(tracks: int = 10000, telemetry_hz: float = 5000.0, duration_s: floa
             "cycle_max_s": round(max(cycle_times, default=0.0), 4),
             "late_p99_s": round(percentile(lateness, 99), 4), "overruns": overruns,
             "tracks_max": tracks_max, "tracks_left": left, "bus_drops": stats["bus_drops"],
-            "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+            # Sampled current RSS, not ru_maxrss: in a pytest process the lifetime peak belongs to
+            # whichever earlier test used the most memory (556 MiB once on CI after the eval tests).
+            "rss_start_mib": round(rss_start, 1), "peak_rss_mib": round(rss_peak, 1),
+            "rss_growth_mib": round(rss_peak - rss_start, 1),
             "tracker": stats.get("tracker", {}), "rcvbuf_bytes": svc.link.conn.transport.stats.rcvbuf_bytes,
         }
 

@@ -1,20 +1,27 @@
 """Performance figures: ``python -m bench.perf [--quick] [--json FILE]``.
 
 1. Detection time versus N tracks (1 ... 10,000) beside the numpy floor (``bench.detect``).
+   Targets: <= 3x the floor at 10,000 tracks, <= 10x at 100.
 2. One planning cycle (fresh plan: the full candidate search) versus the number of conflicting
-   tracks (``bench.plan``'s scene), both strategies.
+   tracks (``bench.plan``'s scene), both strategies. Target: <= 15 ms for ``optimal`` at 100
+   conflicting of 1,000 tracks.
 3. MAVLink ingest over loopback UDP: ADSB_VEHICLE frames sent to a companion
-   :class:`companion.link.Connection` (``udpin`` on 127.0.0.1, port 0), decoded by the codec,
-   published on the bus, turned into reports (``traffic_reports.adsb_to_report``) and fed to the
-   :class:`companion.tracking.Tracker`, timed from the first datagram sent to the last report
-   tracked; beside it, in the same run, raw pymavlink decode (``MAVLink.parse_buffer``) of the
-   same bytes in the same datagram chunks. Target: >= 0.8 of raw decode and >= 10,000 msg/s.
+   :class:`companion.runtime.link.Connection` (``udpin`` on 127.0.0.1, port 0), decoded by the codec
+   (its traffic fast path, as in the service), published on the bus, read in batches as the
+   service's intake reads them, turned into reports (``traffic_reports.adsb_to_report``) and fed
+   to the :class:`companion.core.tracking.Tracker`, timed from the first datagram sent to the last
+   report tracked; beside it, in the same run, raw pymavlink decode (``MAVLink.parse_buffer``) of the
+   same bytes in the same datagram chunks, run before and after each of three companion runs
+   (ratio: the median over the runs of the companion rate over the mean of the raw rates around
+   it). Target: >= 1.0 of raw decode (beat the library we wrap) and >= 10,000 msg/s.
 4. Reaction latency over loopback: ``sim-vehicle`` and ``companion`` as two processes (real
    time, ``--speedup 1``) on ``config/scenarios/popup.yaml`` with the pop-up moved earlier (it
    appears at t = 20 s instead of 80 s, same geometry relative to the vehicle). Latency = sim
    time of the ``upload`` event (replacement mission accepted, verified and made current) minus
    the time of the first radar report of the threat. Target: under 0.5 s beyond the next
    decision cycle (``1 / planner.cycle_hz``).
+
+The report opens with a table of the live-path ratios against their targets (:func:`targets`).
 
 The fast-time simulator's throughput (encounters per second per core) comes from the encounter
 runs (``bench.encounters``), which time every encounter.
@@ -34,7 +41,8 @@ from typing import Any
 
 import numpy as np
 
-INGEST_TARGET_RATIO = 0.8
+INGEST_TARGET_RATIO = 1.0
+PLAN_TARGET_MS = 15.0  # one optimal cycle, 100 conflicting of 1,000 tracks
 INGEST_TARGET_MPS = 10_000.0
 
 
@@ -47,7 +55,7 @@ def detection(quick: bool) -> dict[str, Any]:
 def planning(quick: bool) -> list[dict[str, Any]]:
     from bench.plan import scene
     from companion.config import CompanionConfig
-    from companion.model import OwnState, Waypoint
+    from companion.core.model import OwnState, Waypoint
     from companion.planner import RouteContext, make_planner
 
     cfg = CompanionConfig()
@@ -73,7 +81,7 @@ def planning(quick: bool) -> list[dict[str, Any]]:
 
 
 def _adsb_frames(n: int, n_aircraft: int = 200) -> list[bytes]:
-    from companion.codec import AdsbVehicle, Sender
+    from companion.mavlink.codec import AdsbVehicle, Sender
 
     s = Sender(system_id=1, component_id=1)
     rng = np.random.default_rng(7)
@@ -122,34 +130,53 @@ def _raw_decode_rate(datagrams: list[bytes], n: int) -> float:
 
 
 async def _companion_ingest(datagrams: list[bytes], n: int, timeout_s: float = 60.0) -> dict[str, Any]:
-    from companion.codec import AdsbVehicle
-    from companion.config import TrackingConfig
-    from companion.geo import GeoOrigin
-    from companion.link import Connection
-    from companion.tracking import Tracker
-    from companion.traffic_reports import Refused, adsb_to_report
+    """The service's ingest path for ADS-B: the link (:class:`Connection` with the Parser the
+    service's :class:`~companion.runtime.vehicle_link.VehicleLink` gets: no signing key, so the
+    traffic fast path is on), the bus (``publish_many`` per datagram), the intake's batched
+    queue reads (``get_batch(service.intake_batch)``, as ``CompanionService._intake``), then per
+    message what the supervisor's ``_on_traffic`` does with it: ``adsb_to_report`` and
+    ``Tracker.update``. Not included: the supervisor's own bookkeeping around that call (trust
+    check, counters, rate-limited logs)."""
+    from companion.mavlink.codec import Heartbeat
+    from companion.config import CompanionConfig
+    from companion.runtime.service import INTAKE_KINDS
+    from companion.runtime.vehicle_link import MISSION_KINDS
+    from companion.core.geo import GeoOrigin
+    from companion.runtime.link import Connection
+    from companion.core.tracking import Tracker
+    from companion.mavlink.traffic_reports import Refused, adsb_to_report
 
+    cfg = CompanionConfig()
     home = GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0)
-    tracker = Tracker(TrackingConfig())
+    tracker = Tracker(cfg.tracking)
     done = asyncio.get_running_loop().create_future()
     counts = {"tracked": 0, "refused": 0}
     conn = Connection("udpin:127.0.0.1:0", system_id=1, component_id=196)
     await conn.open()
-    sub = conn.bus.subscribe([AdsbVehicle], maxsize=n + 10)
+    # The service's subscribers (VehicleLink's heartbeat monitor, then CompanionService.run's
+    # three intake queues): every published datagram is offered to each of them. The traffic
+    # queue is made large enough never to drop here (the service's is intake_queue_size).
+    others = [conn.bus.subscribe([Heartbeat], maxsize=64), conn.bus.subscribe([Heartbeat], maxsize=64),
+              conn.bus.subscribe(MISSION_KINDS, maxsize=512)]
+    sub = conn.bus.subscribe(INTAKE_KINDS - MISSION_KINDS - {Heartbeat},
+                             maxsize=max(n + 10, cfg.service.intake_queue_size))
     t_first = [0.0]
+    batch = cfg.service.intake_batch
 
     async def consume() -> None:
-        k = 0
+        k = refused = 0
+        update = tracker.update
         while k < n:
-            msg = await sub.get()
+            msgs = await sub.get_batch(batch)
             now = time.perf_counter() - t_first[0]
-            rep = adsb_to_report(msg, home, now)
-            if isinstance(rep, Refused):
-                counts["refused"] += 1
-            else:
-                tracker.update(rep, now, None)
-                counts["tracked"] += 1
-            k += 1
+            for msg in msgs:
+                rep = adsb_to_report(msg, home, now)
+                if type(rep) is Refused:
+                    refused += 1
+                else:
+                    update(rep, now, None)
+            k += len(msgs)
+        counts["refused"], counts["tracked"] = refused, k - refused
         if not done.done():
             done.set_result(time.perf_counter())
 
@@ -171,27 +198,34 @@ async def _companion_ingest(datagrams: list[bytes], n: int, timeout_s: float = 6
         t_end, ok = loop.time(), False
         task.cancel()
     tx.close()
+    for o in others:
+        o.close()
     conn.close()
     elapsed = t_end - t_first[0]
     return {"ok": ok, "messages": n, "tracked": counts["tracked"], "refused": counts["refused"],
             "tracks": len(tracker), "elapsed_s": elapsed, "msgs_per_s": n / elapsed if ok else None,
-            "bus_drops": sub.drops, "transport": vars(conn.transport.stats) if hasattr(conn.transport, "stats") else {}}
+            "bus_drops": sub.drops, "parser": conn.parser_totals(),
+            "transport": vars(conn.transport.stats) if hasattr(conn.transport, "stats") else {}}
 
 
 def ingest(quick: bool) -> dict[str, Any]:
     n = 20_000 if quick else 100_000
     frames = _adsb_frames(n)
     grams = _datagrams(frames)
-    raws, comps = [], []
+    raws, comps, ratios = [_raw_decode_rate(grams, n)], [], []
     details = None
-    for _ in range(2 if quick else 3):  # interleaved repeats; medians reported
-        raws.append(_raw_decode_rate(grams, n))
+    for _ in range(3):  # interleaved repeats; medians reported
         details = asyncio.run(_companion_ingest(grams, n))
         comps.append(details["msgs_per_s"] or 0.0)
+        raws.append(_raw_decode_rate(grams, n))
+        # Each companion run against the raw decode runs just before and after it: on a loaded
+        # machine the speed drifts by tens of percent within seconds, and bracketing cancels
+        # most of that drift out of the ratio.
+        ratios.append(comps[-1] / (0.5 * (raws[-2] + raws[-1])))
     raw, comp = statistics.median(raws), statistics.median(comps)
-    ratio = comp / raw if raw > 0 else None
+    ratio = statistics.median(ratios)
     return {"messages": n, "datagrams": len(grams), "raw_decode_msgs_per_s": raw, "companion_msgs_per_s": comp,
-            "ratio": ratio, "last_run": details,
+            "ratio": ratio, "ratios": ratios, "last_run": details,
             "target": {"ratio": INGEST_TARGET_RATIO, "msgs_per_s": INGEST_TARGET_MPS,
                        "ratio_met": ratio is not None and ratio >= INGEST_TARGET_RATIO,
                        "rate_met": comp >= INGEST_TARGET_MPS}}
@@ -285,13 +319,42 @@ def run(quick: bool = False) -> dict[str, Any]:
             "reaction": reaction(), "cpus": os.cpu_count(), "load_average": list(os.getloadavg())}
 
 
+def targets(res: dict[str, Any]) -> list[dict[str, Any]]:
+    """The live-path figures side by side with their targets (all measured in this run)."""
+    d = res["detection"]["target"]
+    rows_by_n = {r["n_tracks"]: r for r in res["detection"]["rows"]}
+    out: list[dict[str, Any]] = []
+    g = res["ingest"]
+    out.append({"figure": "ADS-B ingest over UDP (codec + link + tracker) / raw pymavlink decode of the same bytes",
+                "value": f"{g['ratio']:.2f}" if g["ratio"] is not None else "n/a",
+                "target": f">= {INGEST_TARGET_RATIO:g}", "met": bool(g["target"]["ratio_met"])})
+    for n, limit, met_key in ((d["n_tracks"], d["max_ratio"], "ratio_met"),
+                              (d["small_n_tracks"], d["small_max_ratio"], "small_ratio_met")):
+        r = rows_by_n[n]
+        out.append({"figure": f"detection, {n:,} tracks / numpy floor (one dot product)",
+                    "value": f"{r['sphere_ratio']:.1f}x sphere, {r['cylinder_ratio']:.1f}x cylinder",
+                    "target": f"<= {limit:g}x", "met": bool(d[met_key])})
+    plan = next((p for p in res["planning"] if p["strategy"] == "optimal" and p["conflicting"] == 100
+                 and p["total"] == 1000), None)
+    if plan is not None:
+        out.append({"figure": "one planning cycle (optimal), 100 conflicting of 1,000 tracks",
+                    "value": f"{plan['median_ms']:.1f} ms median", "target": f"<= {PLAN_TARGET_MS:g} ms",
+                    "met": plan["median_ms"] <= PLAN_TARGET_MS})
+    return out
+
+
 def markdown(res: dict[str, Any], command: str = "") -> str:
     from bench import detect
 
     lines = ["### Performance", ""]
     if command:
         lines += [f"Command: `{command}`", ""]
-    lines += ["Detection (`companion.detection.detect_conflicts`) versus the numpy floor:", "", "```",
+    lines += ["Live-path figures against their targets (same run, same machine load):", "",
+              "| figure | this run | target | |", "|---|---|---|---|"]
+    for t in targets(res):
+        lines.append(f"| {t['figure']} | {t['value']} | {t['target']} | {'met' if t['met'] else '**missed**'} |")
+    lines.append("")
+    lines += ["Detection (`companion.core.detection.detect_conflicts`) versus the numpy floor:", "", "```",
               detect.format_table(res["detection"]), "```", "",
               "One planning cycle (fresh plan, full candidate search):", "",
               "| strategy | conflicting | total tracks | median ms | p95 ms |", "|---|---|---|---|---|"]

@@ -16,9 +16,9 @@ import time
 import numpy as np
 
 from companion.config import CompanionConfig
-from companion.model import OwnState, Waypoint
+from companion.core.model import OwnState, Waypoint
 from companion.planner import RouteContext, make_planner
-from companion.tracking import TrackSet
+from companion.core.tracking import TrackSet
 
 SIZES = ((1, 10), (10, 100), (50, 1000), (100, 1000), (300, 2000))
 

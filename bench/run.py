@@ -28,7 +28,7 @@ from bench import encounters as enc_bench
 from bench import perf as perf_bench
 from bench import table1 as t1_bench
 from bench.evalpool import default_workers
-from companion.eval.arena import EXTENDED_ROWS, PAPER_ROWS
+from companion.sim.eval.arena import EXTENDED_ROWS, PAPER_ROWS
 
 #: Regression floors checked with ``--check`` (loose enough not to trip on noise of a
 #: seeded quick run, tight enough to catch a broken planner).

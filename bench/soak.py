@@ -8,7 +8,7 @@ The vehicle flies a 6 x 2 km racetrack for the whole run. Every ``--every-s`` (d
 a new ADS-B intruder appears 2.5-5 km from where the vehicle will be, converging on that point
 with a random heading offset, speed and altitude offset, and disappears 240 s later (so the
 number of live tracks is stationary, as in a real airspace). Decisions and mission changes
-follow the fast-time harness's model (companion.fastsim: a change takes effect 0.3 s after it
+follow the fast-time harness's model (companion.sim.fastsim: a change takes effect 0.3 s after it
 is decided), driven here step by step so that each window can be measured.
 
 Prints one line per window (``--window-s`` of sim time): live tracks, cycle time p50/p99 (ms),
@@ -25,9 +25,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from companion.avoidance import AvoidanceCore, MissionChange
+from companion.core.avoidance import AvoidanceCore, MissionChange
 from companion.config import CompanionConfig
-from companion.fastsim import DEFAULT_TRANSFER_DELAY_S, effective_config
+from companion.sim.fastsim import DEFAULT_TRANSFER_DELAY_S, effective_config
 from sim_vehicle.scenario import scenario_from_dict
 
 ORIGIN = {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_amsl_m": 488.0}

@@ -1,7 +1,7 @@
 """The paper's Table 1, extended: ``python -m bench.table1 [--arenas N] [--rows paper,extended] [--out DIR]``.
 
 For every (stationary, moving) row it flies ``N`` seeded arenas of ``config/arena.yaml`` (see
-``companion/eval/arena.py``) with each strategy and reports the success rate (true separation
+``companion/sim/eval/arena.py``) with each strategy and reports the success rate (true separation
 never below RS and the mission completed within 2x the nominal time) with a 95 % interval,
 LoS and incomplete counts, mean and p95 extra path and lateral deviation, the density at which
 each strategy first drops below 95 % success, and a plot of success against obstacle count.
@@ -19,9 +19,9 @@ from typing import Any
 
 from bench.evalpool import default_workers, pmap
 from companion.config import ConfigError
-from companion.eval.arena import DEFAULT_ARENA, EXTENDED_ROWS, PAPER_ROWS, load_arena
-from companion.eval.metrics import breakdown_density, table1_row
-from companion.eval.runner import STRATEGIES, run_arena
+from companion.sim.eval.arena import DEFAULT_ARENA, EXTENDED_ROWS, PAPER_ROWS, load_arena
+from companion.sim.eval.metrics import breakdown_density, table1_row
+from companion.sim.eval.runner import STRATEGIES, run_arena
 
 GOAL_FACTOR = 5.0  # optimal must hold >= 95 % success at least this many times as far as seed
 

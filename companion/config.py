@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+from typing import Any, ClassVar, Literal, Union, get_args, get_origin, get_type_hints
 
 import yaml
 
@@ -29,7 +30,13 @@ class ConfigError(ValueError):
         self.key = key
         self.reason = message
         prefix = ": ".join(p for p in (source, key) if p)
-        super().__init__(f"{prefix}: {message}" if prefix else message)
+        # The one-line promise holds whatever a file holds: a value or a path with a newline in it
+        # is shown escaped, never as a second line.
+        super().__init__(_one_line(f"{prefix}: {message}" if prefix else message))
+
+
+def _one_line(text: str) -> str:
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
 
 
 def _check(cond: bool, key: str, message: str) -> None:
@@ -123,17 +130,40 @@ class VehicleConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class PlannerConfig:
+    #: Old key names still accepted (config keys are a contract): old -> new.
+    ALIASES: ClassVar[dict[str, str]] = {"lateral_offsets_m": "lateral_offsets_rs",
+                                         "altitude_offsets_m": "altitude_offsets_extent"}
+
     strategy: Literal["seed", "optimal", "none"] = "optimal"
     cycle_hz: float = 2.0  # decision cycle rate
-    lateral_offsets_m: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0, 4.5)  # in multiples of RS
-    altitude_offsets_m: tuple[float, ...] = (1.0, 1.5, 2.5)  # in multiples of the vertical extent
+    lateral_offsets_rs: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0, 4.5)  # in multiples of RS (alias: lateral_offsets_m)
+    altitude_offsets_extent: tuple[float, ...] = (1.0, 1.5, 2.5)  # in multiples of the vertical extent (alias: altitude_offsets_m)
     speed_factors: tuple[float, ...] = (0.75, 1.3)  # of cruise speed, clamped to the limits
     side_change_penalty: float = 0.3  # cost (in fractions of the nominal leg) of reversing sides
     clear_margin_s: float = 5.0  # threats must be diverging for this long before restoring
     margin_m: float = 30.0  # path-following allowance added to RS in planned clearances (and the seed's offset)
     sigma_factor: float = 2.0  # the volume is inflated by this many track 1-sigma uncertainties
+    commit_extra_m: float = 20.0  # a new plan must clear a volume inflated this much more (margin hysteresis)...
+    commit_growth_mps: float = 1.0  # ... plus this much per second of prediction (track velocity error)
+    commit_guard_fraction: float = 0.25  # ... and stay clear this fraction of the look-ahead past it
+    max_side_tracks: int = 8  # pass sides are remembered against at most this many most imminent threats
+
+    @property
+    def lateral_offsets_m(self) -> tuple[float, ...]:
+        """Old name of :attr:`lateral_offsets_rs` (the values were always multiples of RS)."""
+        return self.lateral_offsets_rs
+
+    @property
+    def altitude_offsets_m(self) -> tuple[float, ...]:
+        """Old name of :attr:`altitude_offsets_extent` (the values were always multiples of the
+        volume's vertical extent, not metres)."""
+        return self.altitude_offsets_extent
 
     def __post_init__(self) -> None:
+        for name in ("commit_extra_m", "commit_growth_mps", "commit_guard_fraction"):
+            v = getattr(self, name)
+            _check(v >= 0 and math.isfinite(v), name, f"must be a finite number >= 0, got {v}")
+        _check(self.max_side_tracks >= 1, "max_side_tracks", f"must be >= 1, got {self.max_side_tracks}")
         _check(0 < self.cycle_hz <= 50, "cycle_hz", f"must be in (0, 50], got {self.cycle_hz}")
         _check(self.margin_m >= 0 and math.isfinite(self.margin_m), "margin_m", f"must be a finite number >= 0, got {self.margin_m}")
         _check(
@@ -141,7 +171,7 @@ class PlannerConfig:
             "sigma_factor",
             f"must be a finite number >= 0, got {self.sigma_factor}",
         )
-        for name in ("lateral_offsets_m", "altitude_offsets_m", "speed_factors"):
+        for name in ("lateral_offsets_rs", "altitude_offsets_extent", "speed_factors"):
             vals = getattr(self, name)
             _check(all(v > 0 and math.isfinite(v) for v in vals), name, f"entries must be finite and > 0, got {list(vals)}")
         _check(self.side_change_penalty >= 0, "side_change_penalty", f"must be >= 0, got {self.side_change_penalty}")
@@ -165,8 +195,17 @@ class TrackingConfig:
     stationary_speed_mps: float = 0.5  # below this (after 3 updates) a track is observed static
     own_echo_distance_m: float = 50.0  # an ADS-B track this close to us ...
     own_echo_speed_mps: float = 5.0  # ... and moving with us within this is our own echo
+    future_tolerance_s: float = 1.0  # reports stamped further than this ahead of now are rejected
+    jump_reinit_count: int = 3  # consecutive jump rejections after which a track is re-initialised (suspect)
+    velocity_check_mps: float = 10.0  # ADS-B velocity vs position change: allowed mismatch (plus 4.3 sigma / dt)
+    duplicate_window_s: float = 0.5  # the same ICAO at the same position within this: one report seen twice
+    duplicate_distance_m: float = 1.0  # ... "the same position": within this distance
 
     def __post_init__(self) -> None:
+        for name in ("future_tolerance_s", "velocity_check_mps", "duplicate_window_s", "duplicate_distance_m"):
+            v = getattr(self, name)
+            _check(v >= 0 and math.isfinite(v), name, f"must be a finite number >= 0, got {v}")
+        _check(self.jump_reinit_count >= 1, "jump_reinit_count", f"must be >= 1, got {self.jump_reinit_count}")
         for name in ("max_range_m", "max_abs_alt_m", "jump_gate_m"):
             v = getattr(self, name)
             _check(v > 0 and math.isfinite(v), name, f"must be a finite number > 0, got {v}")
@@ -192,11 +231,41 @@ class MissionConfig:
     state_file: str = "companion-state.json"  # operator mission + avoidance state, written atomically
     step_timeout_s: float = 1.5  # mission protocol: time to wait for each answer
     max_retries: int = 5  # mission protocol: resends before a transfer fails
-    verify_uploads: bool = True  # download back after every upload and compare
+    # False: upload and set current without the verification download. Faster, but a mission
+    # corrupted or truncated on the way (or changed by another uploader) is flown unnoticed.
+    verify_uploads: bool = True
+    retry_backoff_s: float = 1.0  # first wait before retrying a failed transfer (doubles each failure)
+    retry_backoff_max_s: float = 8.0  # longest wait between retries
+    feasibility_window_s: float = 3.0  # an autopilot STATUSTEXT "...rejected..." this soon after an upload fails it
 
     def __post_init__(self) -> None:
         _check(self.step_timeout_s > 0, "step_timeout_s", f"must be > 0, got {self.step_timeout_s}")
         _check(0 <= self.max_retries <= 100, "max_retries", f"must be 0..100, got {self.max_retries}")
+        for name in ("retry_backoff_s", "retry_backoff_max_s", "feasibility_window_s"):
+            v = getattr(self, name)
+            _check(v > 0 and math.isfinite(v), name, f"must be a finite number > 0, got {v}")
+        _check(self.retry_backoff_max_s >= self.retry_backoff_s, "retry_backoff_max_s",
+               f"must be >= retry_backoff_s ({self.retry_backoff_s}), got {self.retry_backoff_max_s}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ServiceConfig:
+    intake_queue_size: int = 20000  # vehicle messages buffered for the supervisor (oldest dropped beyond)
+    intake_batch: int = 200  # messages handled between yields to the event loop under a flood
+    home_request_interval_s: float = 2.0  # re-ask HOME_POSITION this often until it comes
+    min_wake_spacing_s: float = 0.1  # extra (woken by a new track) decision cycles at most this often
+    statustext_min_interval_s: float = 1.0  # routine STATUSTEXT at most this often
+    shutdown_restore_timeout_s: float = 20.0  # on SIGINT/SIGTERM, restoring the operator's mission may take this long
+
+    def __post_init__(self) -> None:
+        _check(self.intake_queue_size >= 16, "intake_queue_size", f"must be >= 16, got {self.intake_queue_size}")
+        _check(self.intake_batch >= 1, "intake_batch", f"must be >= 1, got {self.intake_batch}")
+        for name in ("home_request_interval_s", "shutdown_restore_timeout_s"):
+            v = getattr(self, name)
+            _check(v > 0 and math.isfinite(v), name, f"must be a finite number > 0, got {v}")
+        for name in ("min_wake_spacing_s", "statustext_min_interval_s"):
+            v = getattr(self, name)
+            _check(v >= 0 and math.isfinite(v), name, f"must be a finite number >= 0, got {v}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -213,6 +282,7 @@ class CompanionConfig:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
+    service: ServiceConfig = field(default_factory=ServiceConfig)
     logging: LoggingConfig = field(default_factory=LoggingConfig)
 
 
@@ -299,13 +369,24 @@ def build_dataclass(cls: type, data: Any, key: str = "") -> Any:
         raise ConfigError(f"must be a mapping, got {type(data).__name__} {data!r}", key=key or "(top level)")
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    aliases: dict[str, str] = getattr(cls, "ALIASES", {})
+    written: dict[Any, str] = {}  # field -> the key as the file spells it (errors name that)
+    if aliases and any(k in aliases for k in data):
+        renamed: dict[Any, Any] = {}
+        for k, v in data.items():
+            new = aliases.get(k, k) if isinstance(k, str) else k
+            if new in renamed:
+                raise ConfigError(f"given twice (as {new} and its old name {k})", key=_join(key, str(k)))
+            renamed[new] = v
+            written[new] = str(k)
+        data = renamed
     for k in data:
         if k not in fields:
             known = ", ".join(sorted(fields))
             raise ConfigError(f"unknown key (expected one of: {known})", key=_join(key, str(k)))
     kwargs = {}
     for name, value in data.items():
-        kwargs[name] = _coerce(hints[name], value, _join(key, name))
+        kwargs[name] = _coerce(hints[name], value, _join(key, written.get(name, name)))
     missing = [
         n
         for n, f in fields.items()
@@ -321,11 +402,17 @@ def build_dataclass(cls: type, data: Any, key: str = "") -> Any:
         raise ConfigError(str(exc), key=key or "(top level)") from None
 
 
+_PLAIN_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(?:[.\[][A-Za-z0-9_\]]+)*")
+
+
 def _join(prefix: str, name: str) -> str:
+    """Key path ``a.b[0]``; a key that is not a plain name is shown with ``repr``: ``a['\\n']``."""
     if not name:
         return prefix
     if name.startswith("["):
         return f"{prefix}{name}"
+    if not _PLAIN_KEY.fullmatch(name):
+        return f"{prefix}[{name!r}]"
     return f"{prefix}.{name}" if prefix else name
 
 
@@ -386,6 +473,7 @@ __all__ = [
     "MissionConfig",
     "PlannerConfig",
     "SafetyConfig",
+    "ServiceConfig",
     "TrackingConfig",
     "VehicleConfig",
     "build_dataclass",

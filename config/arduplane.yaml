@@ -1,8 +1,11 @@
 # Companion preset for ArduPlane (fixed wing), 4.3 or later. Load with:
 #   companion --config config/arduplane.yaml --connect URL
-# Every key not listed keeps its default (config/companion.yaml). Speeds must match the
-# airframe: copy AIRSPEED_MIN / AIRSPEED_CRUISE / AIRSPEED_MAX (ARSPD_FBW_MIN, TRIM_ARSPD_CM,
-# ARSPD_FBW_MAX before 4.5) into the vehicle keys. Autopilot parameters: docs/deployment.md.
+# Every key not listed keeps its default (config/companion.yaml). The vehicle limits are those of
+# ArduPlane 4.7's stock SITL plane (its plane.parm: AIRSPEED_CRUISE 22, AIRSPEED_MIN 10,
+# AIRSPEED_MAX 30, ROLL_LIMIT_DEG 65, WP_RADIUS 50; it flies 22-24 m/s over the ground).
+# Speeds must match YOUR airframe: copy AIRSPEED_MIN / AIRSPEED_CRUISE / AIRSPEED_MAX
+# (ARSPD_FBW_MIN, TRIM_ARSPD_CM, ARSPD_FBW_MAX before 4.5) into the vehicle keys.
+# Autopilot parameters: docs/deployment.md.
 
 mavlink:
   # TELEM2 (SERIAL2_PROTOCOL 2, SERIAL2_BAUD 921); udpin:0.0.0.0:14550 over a network;
@@ -23,15 +26,15 @@ safety:
 
 vehicle:
   type: fixed_wing
-  cruise_speed_mps: 18.0      # AIRSPEED_CRUISE
-  min_speed_mps: 12.0         # AIRSPEED_MIN: never plan below it (stall margin)
-  max_speed_mps: 25.0         # AIRSPEED_MAX
-  max_bank_deg: 35.0          # planned turns at 35 deg, inside ROLL_LIMIT_DEG/LIM_ROLL_CD 45 deg: room for wind
+  cruise_speed_mps: 22.0      # AIRSPEED_CRUISE (ArduPlane's default: 22 m/s)
+  min_speed_mps: 10.0         # AIRSPEED_MIN: never plan below it (stall margin)
+  max_speed_mps: 30.0         # AIRSPEED_MAX
+  max_bank_deg: 35.0          # planned turns at 35 deg, well inside ROLL_LIMIT_DEG (65 in SITL, 45 stock): room for wind
   max_climb_mps: 4.0          # TECS_CLMB_MAX 5 m/s, less a margin
   max_descent_mps: 4.0        # TECS_SINK_MAX 5 m/s, less a margin
   min_alt_m: 40.0
   max_alt_m: 120.0            # set to your authorisation
-  acceptance_radius_m: 50.0   # WP_RADIUS: set it to 50 m (stock 90 m cuts avoidance legs short)
+  acceptance_radius_m: 50.0   # WP_RADIUS 50 (SITL's value; stock 90 m cuts avoidance legs short: set 50)
 
 planner:
   strategy: optimal

@@ -40,13 +40,17 @@ vehicle:
 planner:
   strategy: optimal           # optimal (multi-threat) | seed (the paper, single threat) | none
   cycle_hz: 2.0               # decision cycle rate
-  lateral_offsets_m: [1.0, 1.5, 2.0, 3.0, 4.5]  # candidate side offsets, multiples of RS
-  altitude_offsets_m: [1.0, 1.5, 2.5]           # candidate altitude offsets, multiples of the vertical extent
+  lateral_offsets_rs: [1.0, 1.5, 2.0, 3.0, 4.5] # candidate side offsets, multiples of RS (old name lateral_offsets_m still accepted)
+  altitude_offsets_extent: [1.0, 1.5, 2.5]      # candidate altitude offsets, multiples of the vertical extent (old name: altitude_offsets_m)
   speed_factors: [0.75, 1.3]  # candidate speed changes, fractions of cruise (clamped to limits)
   side_change_penalty: 0.3    # extra cost for reversing the side already committed to
   clear_margin_s: 5.0         # threats must be behind and diverging this long before restoring
   margin_m: 30.0              # path-following allowance added to RS in planned clearances (and the seed's offset)
   sigma_factor: 2.0           # the safety volume is inflated by this many track 1-sigma uncertainties
+  commit_extra_m: 20.0        # a new plan must clear a volume inflated this much more (margin hysteresis)...
+  commit_growth_mps: 1.0      # ...plus this much per second of prediction (track velocity error)
+  commit_guard_fraction: 0.25 # ...and stay clear this fraction of the look-ahead beyond it
+  max_side_tracks: 8          # pass sides are remembered against at most this many most imminent threats
 
 tracking:
   stale_after_s: 3.0          # no report for this long: coast (dead-reckon)
@@ -64,12 +68,31 @@ tracking:
   stationary_speed_mps: 0.5   # slower than this (after 3 updates): observed static obstacle
   own_echo_distance_m: 50.0   # an ADS-B track this close to us...
   own_echo_speed_mps: 5.0     # ...and moving with us within this is our own echo
+  future_tolerance_s: 1.0     # reports stamped further than this ahead of now are rejected
+  jump_reinit_count: 3        # consecutive jump rejections before a track is re-initialised (and flagged suspect)
+  velocity_check_mps: 10.0    # ADS-B velocity vs its own position change: allowed mismatch (plus 4.3 sigma / dt)
+  duplicate_window_s: 0.5     # the same ICAO at the same position within this long is one report seen twice
+  duplicate_distance_m: 1.0   # ...where "the same position" means within this distance
 
 mission:
   state_file: companion-state.json  # operator mission + avoidance state (atomic write + rename)
   step_timeout_s: 1.5         # mission protocol: wait per step
   max_retries: 5              # mission protocol: resends before a transfer fails
-  verify_uploads: true        # download back after each upload and compare
+  # Download back after each upload and compare before trusting it. false: upload and set current
+  # without verifying: faster, but a mission corrupted or truncated on the way, or overwritten by
+  # another uploader, is flown unnoticed.
+  verify_uploads: true
+  retry_backoff_s: 1.0        # first wait before retrying a failed transfer (doubles each failure)
+  retry_backoff_max_s: 8.0    # longest wait between retries
+  feasibility_window_s: 3.0   # an autopilot STATUSTEXT containing "rejected" this soon after an upload fails it (PX4)
+
+service:
+  intake_queue_size: 20000    # vehicle messages buffered for the supervisor (oldest dropped beyond)
+  intake_batch: 200           # messages handled between yields to the event loop under a flood
+  home_request_interval_s: 2.0  # re-ask HOME_POSITION this often until it comes
+  min_wake_spacing_s: 0.1     # extra decision cycles (woken by a new track) at most this often
+  statustext_min_interval_s: 1.0  # routine STATUSTEXT at most this often (alerts are not limited)
+  shutdown_restore_timeout_s: 20.0  # on SIGINT/SIGTERM, restoring the operator's mission may take this long
 
 logging:
   level: INFO                 # DEBUG | INFO | WARNING | ERROR

@@ -1,15 +1,15 @@
-# Companion preset for PX4 (multicopter, v1.14 or later). Load with:
+# Companion preset for PX4 multicopters (v1.14 or later). Load with:
 #   companion --config config/px4.yaml --connect URL
 # Every key not listed keeps its default (config/companion.yaml). The vehicle limits are PX4's
-# stock multicopter values: copy your MPC_* parameters if you changed them. For a PX4 fixed
-# wing start from config/arduplane.yaml and copy FW_AIRSPD_MIN/TRIM/MAX, FW_R_LIM, FW_T_CLMB_MAX,
-# FW_T_SINK_MAX and NAV_ACC_RAD instead. Autopilot parameters: docs/deployment.md.
+# stock multicopter values, read back from PX4 1.16's SIH quad (airframe 10040 sihsim_quadx):
+# copy your MPC_* parameters if you changed them. A PX4 fixed wing: config/px4plane.yaml.
+# Autopilot parameters: docs/deployment.md.
 
 mavlink:
   # TELEM2 in Onboard mode (MAV_1_CONFIG TELEM 2, MAV_1_MODE Onboard, SER_TEL2_BAUD 921600).
   # Against PX4 SITL: udpin:0.0.0.0:14540 (PX4's onboard/API link sends there).
   connect: "/dev/serial0,921600"
-  system_id: 1                # = MAV_SYS_ID
+  system_id: 1                # = MAV_SYS_ID (PX4 SITL instance N boots with N+1)
   component_id: 196           # MAV_COMP_ID_OBSTACLE_AVOIDANCE
   target_system: 1
   heartbeat_timeout_s: 3.0
@@ -29,7 +29,7 @@ vehicle:
   max_speed_mps: 12.0         # MPC_XY_VEL_MAX
   max_bank_deg: 35.0          # MPC_TILTMAX_AIR 45 deg, less a margin
   max_climb_mps: 3.0          # MPC_Z_VEL_MAX_UP
-  max_descent_mps: 1.5        # MPC_Z_VEL_MAX_DN (1.0 in some releases: check yours)
+  max_descent_mps: 1.5        # MPC_Z_VEL_MAX_DN 1.5 in 1.16 (1.0 in some releases: check yours)
   min_alt_m: 20.0
   max_alt_m: 120.0
   acceptance_radius_m: 2.0    # NAV_ACC_RAD for multicopter missions

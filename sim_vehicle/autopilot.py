@@ -16,8 +16,8 @@ any other value back on.
 from __future__ import annotations
 
 import math
-from companion.geo import local_to_geodetic
-from companion.model import TrafficReport
+from companion.core.geo import local_to_geodetic
+from companion.core.model import TrafficReport
 from sim_vehicle.messages import Msg, Peer, out
 from sim_vehicle.mission_server import MissionServer
 from sim_vehicle.vehicle_sim import DT_S, SimEvent, VehicleSim
@@ -296,6 +296,10 @@ class Autopilot:
             if mode is not None:
                 self.sim.set_mode(mode)
             return []
+        if t == "ADSB_VEHICLE" and self.sim.flavour == "px4":
+            # PX4 turns injected traffic into a transponder report and re-emits it as its own
+            # (from the autopilot's ids), besides forwarding the original: a peer sees it twice.
+            return [out("ADSB_VEHICLE", **{k: v for k, v in f.items()})]
         if t == "TIMESYNC" and f.get("tc1", 0) == 0:
             return [out("TIMESYNC", msg.source, tc1=int(self.sim.t_s * 1e9) + 1, ts1=f["ts1"])]
         if t == "PARAM_REQUEST_LIST":
@@ -350,6 +354,10 @@ class Autopilot:
                     sim.set_current(first if first > 0 else sim.store.first_seq)
                 sim.set_mode("AUTO")
                 result = MAV_RESULT_ACCEPTED
+        elif cmd == CMD_DO_SET_MISSION_CURRENT and sim.flavour == "px4":
+            # PX4 1.16 answers MAV_CMD_DO_SET_MISSION_CURRENT with UNSUPPORTED and leaves the
+            # current item alone (seen on SITL); MISSION_SET_CURRENT (the message) works.
+            result = MAV_RESULT_UNSUPPORTED
         elif cmd == CMD_DO_SET_MISSION_CURRENT:
             result = MAV_RESULT_ACCEPTED if sim.set_current(int(p[0])) else MAV_RESULT_DENIED
             extra.append(self.mission.mission_current())
@@ -406,7 +414,7 @@ class Autopilot:
         if math.isnan(lat) or math.isnan(lon) or (lat == 0.0 and lon == 0.0):
             north, east = s.north_m, s.east_m
         else:
-            from companion.geo import geodetic_to_local
+            from companion.core.geo import geodetic_to_local
 
             north, east, _ = geodetic_to_local(sim.origin, lat, lon, sim.origin.alt_amsl_m)
         if math.isnan(alt):

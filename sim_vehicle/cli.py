@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from companion.config import ConfigError
-from companion.atomic_file import write_atomic  # a shared leaf, like companion.geo
+from companion.atomic_file import write_atomic  # a shared leaf, like companion.core.geo
 from sim_vehicle.autopilot import Autopilot
 from sim_vehicle.endpoint import Endpoint, LinkURL, parse_url
 from sim_vehicle.mission_store import FLAVOURS
@@ -44,6 +44,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mission semantics to emulate (default ardupilot: home at seq 0, non-atomic uploads)")
     p.add_argument("--linger-s", type=float, default=5.0, metavar="S",
                    help="sim seconds to keep running after the mission is complete (default 5)")
+    p.add_argument("--start-mode", choices=("AUTO", "LOITER", "GUIDED"), default="AUTO",
+                   help="flight mode at start (default AUTO: flying the scenario mission; LOITER: holding, "
+                   "mission not started)")
+    p.add_argument("--mission-delay-s", type=float, default=0.0, metavar="S",
+                   help="send every mission-protocol reply (requests, acks...) S wall seconds late (default 0)")
+    p.add_argument("--mission-loss", type=float, default=0.0, metavar="P",
+                   help="lose each uploaded mission item received with probability P (default 0)")
+    p.add_argument("--mission-loss-seed", type=int, default=1, metavar="N",
+                   help="seed of the --mission-loss draws (default 1)")
+    p.add_argument("--hold-until-heartbeat", type=int, default=None, metavar="COMPID",
+                   help="hold the sim clock at t=0 (mission protocol answered, nothing flying) until a HEARTBEAT "
+                   "from this component id arrives, e.g. 196 for the companion (default: fly at once)")
     p.add_argument("--system-id", type=int, default=1, metavar="ID", help="MAVLink system id (default 1)")
     return p
 
@@ -61,9 +73,15 @@ async def _run(args: argparse.Namespace, scenario: Scenario, urls: list[LinkURL]
     for out_path in (args.truth, args.summary):
         if out_path and not Path(out_path).resolve().parent.is_dir():
             raise ConfigError(f"output directory does not exist: {Path(out_path).parent}", source=out_path)
-    sim = VehicleSim(scenario, flavour=args.flavour)
+    sim = VehicleSim(scenario, flavour=args.flavour, start_mode=args.start_mode)
     ap = Autopilot(sim, system_id=args.system_id)
-    ep = Endpoint(ap, urls, speedup=args.speedup, linger_s=args.linger_s)
+    try:
+        ep = Endpoint(ap, urls, speedup=args.speedup, linger_s=args.linger_s, mission_delay_s=args.mission_delay_s,
+                      mission_loss=args.mission_loss, mission_loss_seed=args.mission_loss_seed,
+                      hold_until_component=args.hold_until_heartbeat)
+    except ValueError as exc:
+        print(f"sim-vehicle: error: {exc}", file=sys.stderr)
+        return 2
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -86,7 +104,8 @@ async def _run(args: argparse.Namespace, scenario: Scenario, urls: list[LinkURL]
     print(
         f"sim-vehicle: finished at t={sim.t_s:.1f} s, completed={summ['completed']}, "
         f"min_distance_m={'none' if md is None else f'{md:.1f}'}, uploads={summ['mission_uploads']}, "
-        f"max_lag_s={ep.max_lag_wall_s:.3f}",
+        f"max_lag_s={ep.max_lag_wall_s:.3f}, mission_messages_lost={ep.mission_messages_lost}, "
+        f"mission_end_during_upload={len(summ['mission_end_during_upload_t_s'])}",
         flush=True,
     )
     return 0

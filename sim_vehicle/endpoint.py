@@ -23,15 +23,26 @@ Simplification: only frames that arrive whole inside one datagram are forwarded 
 puts whole frames in a datagram); a frame split across datagrams is still processed, not
 forwarded.
 
+Mission-transfer faults (``--mission-delay-s``, ``--mission-loss``, for tests of the ArduPilot
+non-atomic upload window): every mission-protocol message the sim sends (``MISSION_*`` except the
+MISSION_CURRENT / MISSION_ITEM_REACHED telemetry) leaves ``mission_delay_s`` of wall time late,
+in order; every uploaded item received (MISSION_ITEM / MISSION_ITEM_INT) is lost with probability
+``mission_loss``, drawn from a generator seeded with ``mission_loss_seed`` (so the same item
+sequence loses the same items), which makes the autopilot re-request it after its retry time. A
+lost item is not forwarded either. Downloads and the rest of the protocol are never lost.
+
 Pacing: sim time runs ``speedup`` times faster than the event loop's monotonic clock, in fixed
 50 Hz steps; after every step the autopilot's due messages are sent. If the loop cannot keep up
 the sim runs as fast as it can and a warning is printed (rate-limited); the largest lag is kept
-in :attr:`Endpoint.max_lag_wall_s`.
+in :attr:`Endpoint.max_lag_wall_s`. With ``hold_until_component`` the clock starts only when a
+HEARTBEAT from that component id arrives (the tests' harness holds for the companion, 196), so a
+slow process start on a loaded machine cannot eat an encounter that lasts seconds of wall time.
 """
 
 from __future__ import annotations
 
 import asyncio
+import random
 import sys
 from collections import OrderedDict
 from collections.abc import Hashable
@@ -52,6 +63,12 @@ NOT_FORWARDED = frozenset({"RADIO", "RADIO_STATUS"})  # per-hop link reports (Ar
 _STX_V1, _STX_V2 = 0xFE, 0xFD
 _SIGNED_FLAG = 0x01
 _SIGNATURE_LEN = 13
+UPLOAD_ITEMS = frozenset({"MISSION_ITEM", "MISSION_ITEM_INT"})
+NOT_PROTOCOL = frozenset({"MISSION_CURRENT", "MISSION_ITEM_REACHED"})  # telemetry, not the transfer
+
+
+def is_mission_protocol(msg_type: str) -> bool:
+    return msg_type.startswith("MISSION_") and msg_type not in NOT_PROTOCOL
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -204,9 +221,18 @@ class Endpoint:
     """Runs an :class:`Autopilot` over UDP links in (accelerated) real time."""
 
     def __init__(self, autopilot: Autopilot, urls: list[LinkURL], *, speedup: float = 1.0, linger_s: float = 5.0,
-                 log: TextIO = sys.stderr) -> None:
+                 log: TextIO = sys.stderr, mission_delay_s: float = 0.0, mission_loss: float = 0.0,
+                 mission_loss_seed: int = 1, hold_until_component: int | None = None) -> None:
         if not speedup > 0:
             raise ValueError(f"--speedup must be > 0, got {speedup}")
+        if not mission_delay_s >= 0:
+            raise ValueError(f"--mission-delay-s must be >= 0, got {mission_delay_s}")
+        if not 0.0 <= mission_loss < 1.0:
+            raise ValueError(f"--mission-loss must be in [0, 1), got {mission_loss}")
+        self.mission_delay_s = mission_delay_s
+        self.mission_loss = mission_loss
+        self._loss_rng = random.Random(mission_loss_seed)
+        self.mission_messages_lost = 0
         self.ap = autopilot
         self.sim = autopilot.sim
         self.urls = urls
@@ -222,6 +248,13 @@ class Endpoint:
         self.messages_received = 0
         self.router = Router((autopilot.system_id, autopilot.component_id))
         self.messages_forwarded = 0
+        # --hold-until-heartbeat: the sim clock stays at t = 0 until this component says HEARTBEAT.
+        if hold_until_component is not None and not 1 <= hold_until_component <= 255:
+            raise ValueError(f"--hold-until-heartbeat must be a component id 1..255, got {hold_until_component}")
+        self.hold_until_component = hold_until_component
+        self._released = asyncio.Event()
+        if hold_until_component is None:
+            self._released.set()
 
     async def start(self) -> list[str]:
         """Open every link; returns their descriptions with the bound ports filled in."""
@@ -251,8 +284,13 @@ class Endpoint:
         chan_in = link.channel(addr)
         for m, raw in msgs:
             self.messages_received += 1
+            if self.mission_loss and m.type in UPLOAD_ITEMS and self._loss_rng.random() < self.mission_loss:
+                self.mission_messages_lost += 1
+                continue
             self._where[m.source] = (link, addr)
             self.router.learn(chan_in, m.source)
+            if m.type == "HEARTBEAT" and m.src_component == self.hold_until_component:
+                self._released.set()
             if raw is not None:
                 self.forward(m, raw, chan_in)
             self.deliver(self.ap.handle(m, now))
@@ -265,6 +303,15 @@ class Endpoint:
             self.messages_forwarded += 1
 
     def deliver(self, msgs: list[Msg]) -> None:
+        if self.mission_delay_s > 0 and any(is_mission_protocol(m.type) for m in msgs):
+            # the protocol replies, and the STATUSTEXTs that go with them ("Flight plan received")
+            loop = asyncio.get_running_loop()
+            late = [m for m in msgs if is_mission_protocol(m.type) or m.type == "STATUSTEXT"]
+            msgs = [m for m in msgs if not (is_mission_protocol(m.type) or m.type == "STATUSTEXT")]
+            loop.call_later(self.mission_delay_s, self._send, late)
+        self._send(msgs)
+
+    def _send(self, msgs: list[Msg]) -> None:
         for m in msgs:
             data = self.encoder.encode(m)
             self.messages_sent += 1
@@ -280,6 +327,21 @@ class Endpoint:
     async def run(self, stop: asyncio.Event) -> None:
         """Step the sim in real time x speedup until it finishes or ``stop`` is set."""
         loop = asyncio.get_running_loop()
+        if not self._released.is_set():
+            # Held at t = 0: the mission protocol is answered (datagrams are handled as they come)
+            # but nothing flies, so a test's encounter cannot begin before its companion is up.
+            print(f"sim-vehicle: holding at t=0 until a HEARTBEAT from component {self.hold_until_component}",
+                  file=self.log, flush=True)
+            while not (self._released.is_set() or stop.is_set()):
+                self.deliver([self.ap.heartbeat()])  # alive on the ground: clients can find us
+                held = asyncio.ensure_future(self._released.wait())
+                stopped = asyncio.ensure_future(stop.wait())
+                await asyncio.wait({held, stopped}, timeout=1.0, return_when=asyncio.FIRST_COMPLETED)
+                held.cancel()
+                stopped.cancel()
+            if stop.is_set():
+                return
+            print(f"sim-vehicle: component {self.hold_until_component} is up: flying", file=self.log, flush=True)
         t0 = loop.time() - self.sim.t_s / self.speedup
         self.deliver(self.ap.tick(loop.time()))
         while not stop.is_set():

@@ -7,25 +7,31 @@
     :meth:`write_item` writes each item in place as it arrives, so an upload that fails half way
     leaves new items ``[0, k)`` followed by old ones.
   - uploading never moves the current index (it is clamped only by :class:`VehicleSim`'s
-    navigation when it runs off the end).
+    navigation when it runs off the end). The current index is ArduPilot's current *nav* command:
+    0 means "none" (after MISSION_CLEAR_ALL, or before a mission was started), and making a DO
+    command current moves on to the next nav command.
+  - items are stored the way ``AP_Mission`` stores them: coordinates as int32 degE7, the altitude
+    reference as a flag, so frames come back without the ``_INT`` suffix (6 -> 3, 5 -> 0,
+    11 -> 10) and positionless commands (DO_CHANGE_SPEED ...) as frame 0; NaN params as 0.
 ``px4``:
   - no home item: seq 0 is the first real item.
   - uploads are atomic (double-buffered): :meth:`set_mission` at the end of a successful
     transfer; a failed transfer leaves the old mission untouched.
   - on upload the item flagged ``current=1`` becomes current; if none is flagged the previous
     index is kept, clamped to the new length.
+  - frames are kept as uploaded, with a float-frame twin of MISSION_ITEM (3, 0, 10) stored as its
+    ``_INT`` frame; params (NaN yaw included) as uploaded.
 
-Items are :class:`companion.model.MissionItem` in wire numbering. This module is pure.
+Items are :class:`companion.core.model.MissionItem` in wire numbering. This module is pure.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Literal
 
-from companion.geo import GeoOrigin, local_to_geodetic
-from companion.model import (
+from companion.core.geo import GeoOrigin, local_to_geodetic
+from companion.core.model import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_LOITER_UNLIM,
     MAV_CMD_NAV_RETURN_TO_LAUNCH,
@@ -35,11 +41,11 @@ from companion.model import (
     MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    Flavour,
     MissionItem,
 )
 from sim_vehicle.scenario import Scenario
 
-Flavour = Literal["ardupilot", "px4"]
 FLAVOURS: tuple[str, ...] = ("ardupilot", "px4")
 
 MAV_FRAME_MISSION = 2
@@ -52,6 +58,13 @@ SUPPORTED_COMMANDS = NAV_COMMANDS | DO_COMMANDS
 GLOBAL_FRAMES = frozenset({MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT})
 RELATIVE_FRAMES = frozenset({MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 POSITION_FRAMES = GLOBAL_FRAMES | RELATIVE_FRAMES
+
+#: ArduPilot reports the altitude reference only: the frame without the ``_INT`` suffix.
+AP_FRAME_REPORTED = {MAV_FRAME_GLOBAL_INT: MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                     11: 10}
+#: The ``_INT`` frame of each float frame (and back), as PX4 stores / reports them.
+INT_FRAME = {MAV_FRAME_GLOBAL: MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT: MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 10: 11}
+FLOAT_FRAME = {v: k for k, v in INT_FRAME.items()}
 
 MAX_ITEMS = 700  # storage limit; a bigger MISSION_COUNT gets MAV_MISSION_NO_SPACE
 
@@ -85,6 +98,24 @@ def check_item(item: MissionItem) -> int:
         if not math.isfinite(item.alt_m):
             return MAV_MISSION_INVALID_PARAM7
     return MAV_MISSION_ACCEPTED
+
+
+def _degE7(deg: float) -> float:
+    return int(round(deg * 1e7)) / 1e7 if math.isfinite(deg) else deg
+
+
+def stored_form(item: MissionItem, flavour: Flavour) -> MissionItem:
+    """``item`` as the flavour's storage keeps it (see the module doc); ``current`` cleared."""
+    if flavour == "ardupilot":
+        if item.command in NAV_COMMANDS and item.command != MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            frame = AP_FRAME_REPORTED.get(item.frame, item.frame)
+        else:
+            frame = MAV_FRAME_GLOBAL  # no location: AP_Mission has no frame to report
+        p = [0.0 if math.isnan(v) else v for v in (item.param1, item.param2, item.param3, item.param4)]
+        return replace(item, frame=frame, current=0, lat_deg=_degE7(item.lat_deg), lon_deg=_degE7(item.lon_deg),
+                       param1=p[0], param2=p[1], param3=p[2], param4=p[3])
+    return replace(item, frame=INT_FRAME.get(item.frame, item.frame), current=0, lat_deg=_degE7(item.lat_deg),
+                   lon_deg=_degE7(item.lon_deg))
 
 
 def home_item(origin: GeoOrigin) -> MissionItem:
@@ -127,7 +158,7 @@ class MissionStore:
             raise ValueError(f"flavour must be one of {FLAVOURS}, got {flavour!r}")
         self.origin = origin
         self.flavour: Flavour = flavour
-        self._home = home_item(origin)
+        self._home = stored_form(home_item(origin), flavour)
         self._items: list[MissionItem] = [self._home] if flavour == "ardupilot" else []
         self.current_seq = self.first_seq
         self.revision = 0
@@ -154,6 +185,13 @@ class MissionStore:
         return len(self._items) - self.first_seq
 
     @property
+    def reported_total(self) -> int:
+        """MISSION_CURRENT.total as sent: PX4 says 65535 (UINT16_MAX) for "no mission"."""
+        if self.flavour == "px4" and not self._items:
+            return 65535
+        return max(0, self.total)
+
+    @property
     def has_mission(self) -> bool:
         return len(self._items) > self.first_seq
 
@@ -161,6 +199,8 @@ class MissionStore:
         return list(self._items)
 
     def item(self, seq: int) -> MissionItem | None:
+        if seq == 0 and self.flavour == "ardupilot":
+            return self._home  # always readable, even after MISSION_CLEAR_ALL
         return self._items[seq] if 0 <= seq < len(self._items) else None
 
     # ---- changes
@@ -169,7 +209,7 @@ class MissionStore:
         self.revision += 1
 
     def _replace(self, items: list[MissionItem]) -> None:
-        new = [replace(it, seq=i, current=0) for i, it in enumerate(items)]
+        new = [replace(stored_form(it, self.flavour), seq=i) for i, it in enumerate(items)]
         if self.flavour == "ardupilot":
             new = [self._home] + new[1:] if new else [self._home]
         self._items = new
@@ -189,15 +229,15 @@ class MissionStore:
         self._changed()
 
     def begin_upload(self, count: int) -> None:
-        """ArduPilot: MISSION_COUNT truncates the stored mission at once (never below home)."""
-        self._items = self._items[: max(1, min(count, len(self._items)))]
+        """ArduPilot: MISSION_COUNT truncates the stored mission at once (``AP_Mission::truncate``)."""
+        self._items = self._items[: max(0, min(count, len(self._items)))]
         self._changed()
 
     def write_item(self, item: MissionItem) -> None:
         """ArduPilot: write one received item in place (seq <= count, checked by the caller)."""
+        it = stored_form(item, self.flavour)
         if item.seq == 0 and self.flavour == "ardupilot":
-            return  # home stays where it is
-        it = replace(item, current=0)
+            it = self._home  # home stays where it is (but occupies slot 0 again after a clear)
         if item.seq < len(self._items):
             self._items[item.seq] = it
         elif item.seq == len(self._items):
@@ -206,26 +246,43 @@ class MissionStore:
             raise ValueError(f"item seq {item.seq} beyond the stored mission ({len(self._items)} items)")
         self._changed()
 
+    def write_span(self, item: MissionItem) -> None:
+        """ArduPilot MISSION_WRITE_PARTIAL_LIST: replace (or append at the end) one item in place;
+        nothing is truncated. Item 0 is home and stays home."""
+        self.write_item(item)
+
     def finish_upload(self) -> None:
         self.uploads += 1
         self._changed()
 
     def clear(self) -> None:
-        """MISSION_CLEAR_ALL: remove every item (ArduPilot keeps home); current back to start."""
-        self._items = [self._home] if self.flavour == "ardupilot" else []
-        self.current_seq = self.first_seq
+        """MISSION_CLEAR_ALL: remove every item (ArduPilot too reports 0 items; home is still
+        readable as item 0). Current: 0 (ArduPilot: no nav command)."""
+        self._items = []
+        self.current_seq = 0
         self._changed()
 
     def set_current(self, seq: int) -> bool:
         """Make ``seq`` current; False (unchanged) if it is not a valid item. ArduPilot maps
-        seq 0 (home) to 1, the first waypoint."""
+        seq 0 (home) to 1, the first waypoint, and a DO command to the next nav command."""
         if self.flavour == "ardupilot" and seq == 0:
             seq = 1
         if not (self.first_seq <= seq < len(self._items)):
             return False
+        if self.flavour == "ardupilot":
+            nxt = next((i for i in range(seq, len(self._items)) if self._items[i].command in NAV_COMMANDS), None)
+            if nxt is None:
+                return False
+            seq = nxt
         self.current_seq = seq
         self._changed()
         return True
+
+    def start(self) -> None:
+        """ArduPilot: entering AUTO with no current nav command starts at the first item."""
+        if self.flavour == "ardupilot" and self.current_seq < self.first_seq and self.has_mission:
+            self.current_seq = self.first_seq
+            self._changed()
 
     def advance(self) -> None:
         """Move to the next item (navigation sequencing); may run past the end."""
@@ -234,7 +291,7 @@ class MissionStore:
 
     def local_position(self, item: MissionItem) -> tuple[float, float, float]:
         """North, east and altitude above home (m) of a positional item, per its frame."""
-        from companion.geo import geodetic_to_local
+        from companion.core.geo import geodetic_to_local
 
         north, east, _ = geodetic_to_local(self.origin, item.lat_deg, item.lon_deg, self.origin.alt_amsl_m)
         alt = item.alt_m - self.origin.alt_amsl_m if item.frame in GLOBAL_FRAMES else item.alt_m

@@ -1,4 +1,4 @@
-"""Scenario files: the typed schema of DESIGN.md section 5, loaded from YAML.
+"""Scenario files: the typed schema of docs/interfaces.md, loaded from YAML.
 
 A scenario describes one encounter: where the local frame is (``origin``), how long to fly
 (``duration_s``), the vehicle and its limits, the mission it flies, the traffic (intruders and
@@ -6,7 +6,7 @@ obstacles) and how imperfect the surveillance is. Everything is validated on loa
 :class:`companion.config.ConfigError` whose one-line message names the file and key path, e.g.
 ``head_on.yaml: traffic[1].velocity.north_mps: must be a number, got 'fast'``.
 
-Fields beyond DESIGN.md (all optional, additive): ``vehicle.acceptance_radius_m``,
+Fields beyond docs/interfaces.md (all optional, additive): ``vehicle.acceptance_radius_m``,
 ``vehicle.max_bank_rate_deg_s``, ``vehicle.max_accel_mps2``, ``vehicle.max_yaw_rate_deg_s``,
 ``vehicle.loiter_radius_m``, ``vehicle.start.speed_mps``, ``traffic[].disappear_s``,
 ``traffic[].emitter_type``, ``traffic[].manoeuvres`` (intruder turns and climbs, see
@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from companion.config import ConfigError, build_dataclass, load_yaml_file
-from companion.geo import GeoOrigin
+from companion.core.geo import GeoOrigin
 
 #: ADSB_EMITTER_TYPE values used as defaults (MAVLink common.xml).
 ADSB_EMITTER_TYPE_LIGHT = 1

@@ -35,7 +35,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from companion.model import TrafficReport
+from companion.core.model import TrafficReport
 from sim_vehicle.scenario import Scenario, TrafficSpec
 
 # One constant-rate piece of a manoeuvring target's motion:

@@ -1,7 +1,7 @@
 """Ground truth: the separation actually achieved, from true positions at every integration step.
 
 :class:`TruthRecorder` is fed every integration step (never the noisy reports) and produces the
-``--truth`` JSON-lines rows and the ``--summary`` object of DESIGN.md section 5.
+``--truth`` JSON-lines rows and the ``--summary`` object of docs/interfaces.md.
 
 Definitions used in the summary:
 
@@ -163,7 +163,7 @@ class TruthRecorder:
     def summary(
         self, *, completed: bool, mission_uploads: int, final_mission: list[dict[str, Any]]
     ) -> dict[str, Any]:
-        """The ``--summary`` object (DESIGN.md section 5)."""
+        """The ``--summary`` object (docs/interfaces.md)."""
         out = {
             "scenario": self.scenario.name,
             "sim_time_s": round(self.t_s, 3),

@@ -31,8 +31,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from companion.geo import GeoOrigin
-from companion.model import (
+from companion.core.geo import GeoOrigin
+from companion.core.model import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_LOITER_UNLIM,
     MAV_CMD_NAV_RETURN_TO_LAUNCH,
@@ -91,7 +91,9 @@ class VehicleSim:
     """Pure simulated vehicle; see the module doc. ``flavour`` is ``ardupilot`` or ``px4``."""
 
     def __init__(self, scenario: Scenario, flavour: Flavour = "ardupilot", *, keep_truth_rows: bool = True,
-                 truth_vertical_gates_m: tuple[float, ...] = ()) -> None:
+                 truth_vertical_gates_m: tuple[float, ...] = (), start_mode: str = "AUTO") -> None:
+        if start_mode not in MODES:
+            raise ValueError(f"start_mode must be one of {MODES}, got {start_mode!r}")
         self.scenario = scenario
         self.flavour: Flavour = flavour
         self.origin: GeoOrigin = scenario.origin
@@ -106,16 +108,24 @@ class VehicleSim:
         self.truth = TruthRecorder(scenario, keep_rows=keep_truth_rows, vertical_gates_m=truth_vertical_gates_m)
         self._truth_index = self.truth.index_of(self.traffic.ids)  # spec order -> recorder slots
         self.store = MissionStore(scenario.origin, flavour, scenario_mission_items(scenario, flavour))
-        self.mode = "AUTO"
+        self.mode = start_mode
+        if start_mode != "AUTO" and flavour == "ardupilot":
+            self.store.current_seq = 0  # ArduPilot: no current nav command until AUTO starts the mission
         self.armed = True
         self.speed_target_mps = scenario.vehicle.cruise_speed_mps
         self.completed = False
         self.completed_t_s: float | None = None
+        self.transfer_open = False  # a mission upload is in progress (set by the mission server)
+        self.mission_end_during_upload_t_s: list[float] = []  # sim times the mission ran out under an upload
+        # sim seconds spent flying toward the last *stored* item while an upload was open: the
+        # ArduPilot non-atomic window (reaching that item then would end the mission)
+        self.last_item_under_upload_s = 0.0
         self._events: list[SimEvent] = []
         self._reports_t_s = -0.01  # reports due in (t_prev, t]; the first batch includes t = 0
         self._acc_s = 0.0
         self._nav: _Nav = self._loiter_here(None)
-        self._load_current(leg_from=None)
+        if self.mode == "AUTO":
+            self._load_current(leg_from=None)
         self._record_truth()
 
     # ------------------------------------------------------------------ time
@@ -134,6 +144,9 @@ class VehicleSim:
             self._substep()
 
     def _substep(self) -> None:
+        if self.transfer_open and self.mode == "AUTO" and not self.completed and self._nav.seq is not None \
+                and self._nav.seq >= self.store.count - 1:
+            self.last_item_under_upload_s += DT_S
         cmd = self._command()
         self.state = dynamics.step(self.state, cmd, self.params, DT_S)
         self._sequence()
@@ -196,9 +209,12 @@ class VehicleSim:
         return self._nav.seq
 
     def summary(self) -> dict[str, Any]:
-        return self.truth.summary(
+        summ = self.truth.summary(
             completed=self.completed, mission_uploads=self.store.uploads, final_mission=self.store.final_mission()
         )
+        summ["mission_end_during_upload_t_s"] = list(self.mission_end_during_upload_t_s)
+        summ["last_item_under_upload_s"] = round(self.last_item_under_upload_s, 2)
+        return summ
 
     # ------------------------------------------------------------------ mission API
 
@@ -213,7 +229,7 @@ class VehicleSim:
         """Replace the stored mission at once (a completed atomic upload; also the fast-time
         simulator's entry point). Items in wire numbering (ArduPilot: item 0 is home)."""
         self.store.set_mission(items)
-        self._after_mission_change(reason="Flight plan received")
+        self._after_mission_change(reason=None)  # the mission server says what the autopilot says
 
     def begin_upload(self, count: int) -> None:
         """ArduPilot streaming upload: truncate now (non-atomic)."""
@@ -226,7 +242,7 @@ class VehicleSim:
 
     def finish_upload(self) -> None:
         self.store.finish_upload()
-        self._after_mission_change(reason="Flight plan received")
+        self._after_mission_change(reason=None)
 
     def clear_mission(self) -> None:
         self.store.clear()
@@ -234,12 +250,23 @@ class VehicleSim:
         self.completed_t_s = None
         if self.mode == "AUTO":
             self._load_current(leg_from=None)
-        self._event("text", text="Mission cleared")
+        # No STATUSTEXT: neither ArduPilot nor PX4 says anything on MISSION_CLEAR_ALL.
 
     def set_current(self, seq: int) -> bool:
-        """Make ``seq`` current and fly to it from here (AUTO). False if ``seq`` is invalid."""
+        """Make ``seq`` current and fly to it from here (AUTO). False if ``seq`` is invalid.
+        ArduPilot, on a DO item: a running mission starts the DO items up to the next nav item
+        (``AP_Mission::advance_current_nav_cmd``), which becomes current."""
+        do_items: list[MissionItem] = []
+        if self.flavour == "ardupilot" and self.mode == "AUTO":
+            i = max(seq, self.store.first_seq)
+            while (it := self.store.item(i)) is not None and it.command == MAV_CMD_DO_CHANGE_SPEED:
+                do_items.append(it)
+                i += 1
         if not self.store.set_current(seq):
             return False
+        for it in do_items:
+            if it.param2 > 0:
+                self.set_speed(it.param2)
         self.completed = False
         self.completed_t_s = None
         if self.mode == "AUTO":
@@ -270,6 +297,7 @@ class VehicleSim:
             return True
         self.mode = mode
         if mode == "AUTO":
+            self.store.start()
             self._load_current(leg_from=None)
         elif mode in ("LOITER", "GUIDED"):
             self._nav = self._loiter_here(None)
@@ -361,6 +389,8 @@ class VehicleSim:
             if not self.completed:
                 self.completed = True
                 self.completed_t_s = self.state.t_s
+                if self.transfer_open:
+                    self.mission_end_during_upload_t_s.append(round(self.state.t_s, 2))
                 self._event("text", text="Mission complete")
         s = self.state
         n, e = at if at is not None else (s.north_m, s.east_m)

@@ -3,10 +3,10 @@ the harness's answers (applied, failed), with no sockets and scripted times."""
 
 from __future__ import annotations
 
-from companion.avoidance import AvoidanceCore
+from companion.core.avoidance import AvoidanceCore
 from companion.config import CompanionConfig
-from companion.geo import GeoOrigin, local_to_geodetic
-from companion.model import MissionItem, OwnState, TrafficReport
+from companion.core.geo import GeoOrigin, local_to_geodetic
+from companion.core.model import MissionItem, OwnState, TrafficReport
 
 HOME = GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0)
 

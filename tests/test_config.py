@@ -147,3 +147,51 @@ def test_service_refuses_an_unwritable_state_file_before_connecting(tmp_path: Pa
     assert proc.returncode == 1
     assert "mission.state_file" in proc.stderr and "not writable" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_a_key_with_a_newline_is_named_with_repr_on_one_line() -> None:
+    # Found by Hypothesis on a fresh clone: the key "\n" made a two-line message.
+    with pytest.raises(ConfigError) as err:
+        config_from_dict({"safety": {"\n": 1}}, source="bad.yaml")
+    assert str(err.value).startswith("bad.yaml: safety['\\n']: unknown key")
+    assert "\n" not in str(err.value)
+
+
+def test_lateral_offsets_old_key_is_an_alias_of_the_unit_honest_one() -> None:
+    old = config_from_dict({"planner": {"lateral_offsets_m": [1.0, 2.0]}})
+    new = config_from_dict({"planner": {"lateral_offsets_rs": [1.0, 2.0]}})
+    assert old == new and old.planner.lateral_offsets_rs == (1.0, 2.0)
+    assert old.planner.lateral_offsets_m == (1.0, 2.0)  # the old attribute name still reads
+    assert "lateral_offsets_m" not in config_to_dict(old)["planner"]
+    with pytest.raises(ConfigError) as exc:
+        config_from_dict({"planner": {"lateral_offsets_m": [1.0], "lateral_offsets_rs": [2.0]}})
+    assert "planner.lateral_offsets" in str(exc.value) and "twice" in str(exc.value)
+
+
+def test_tunables_that_were_literals_are_config_keys_with_units() -> None:
+    cfg = CompanionConfig()
+    assert cfg.planner.commit_extra_m == 20.0 and cfg.planner.commit_growth_mps == 1.0
+    assert cfg.planner.commit_guard_fraction == 0.25 and cfg.planner.max_side_tracks == 8
+    assert cfg.tracking.future_tolerance_s == 1.0 and cfg.tracking.jump_reinit_count == 3
+    assert cfg.tracking.duplicate_window_s == 0.5 and cfg.tracking.duplicate_distance_m == 1.0
+    assert cfg.mission.retry_backoff_s == 1.0 and cfg.mission.retry_backoff_max_s == 8.0
+    assert cfg.service.intake_queue_size == 20000 and cfg.service.shutdown_restore_timeout_s == 20.0
+    with pytest.raises(ConfigError, match="mission.retry_backoff_max_s"):
+        config_from_dict({"mission": {"retry_backoff_s": 5.0, "retry_backoff_max_s": 1.0}})
+    with pytest.raises(ConfigError, match="service.intake_queue_size"):
+        config_from_dict({"service": {"intake_queue_size": 1}})
+
+
+def test_planner_reads_its_commit_margin_from_config() -> None:
+    from companion.planner.optimal import OptimalPlanner
+
+    p = OptimalPlanner(config_from_dict({"planner": {"commit_extra_m": 5.0, "commit_guard_fraction": 0.5}}))
+    assert p.commit_extra_m == 5.0 and p.commit_guard_s == 0.5 * CompanionConfig().safety.lookahead_s
+
+
+def test_altitude_offsets_old_key_is_an_alias_of_the_unit_honest_one() -> None:
+    old = config_from_dict({"planner": {"altitude_offsets_m": [1.0, 3.0]}})
+    assert old.planner.altitude_offsets_extent == (1.0, 3.0)
+    assert "altitude_offsets_m" not in config_to_dict(old)["planner"]
+    with pytest.raises(ConfigError, match="given twice"):
+        config_from_dict({"planner": {"altitude_offsets_m": [1.0], "altitude_offsets_extent": [2.0]}})

@@ -11,15 +11,16 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from companion.config import SafetyConfig
-from companion.detection import (
+from companion.core.detection import (
     AlertState,
     SafetyVolume,
     closest_approach,
     detect_conflicts,
+    entry_exit_rows,
     entry_exit_times,
     threat_levels,
 )
-from companion.model import ThreatLevel
+from companion.core.model import ThreatLevel
 
 SPHERE = SafetyVolume(kind="sphere", radius_m=150.0)
 CYLINDER = SafetyVolume(kind="cylinder", radius_m=150.0, half_height_m=50.0)
@@ -591,7 +592,7 @@ def test_threads_get_their_own_work_pool():
 
 def test_entry_exit_times_chunked_equals_unchunked():
     # Larger than one processing chunk (32768): the answer must not depend on where chunks split.
-    from companion import detection
+    from companion.core import detection
 
     rng = np.random.default_rng(5)
     n = 2 * detection._CHUNK + 123
@@ -614,3 +615,30 @@ def test_entry_exit_times_empty_and_planner_broadcast_of_velocity():
     assert t_in.shape == (0,) and t_out.shape == (0,)
     t_in, t_out = entry_exit_times(np.zeros((4, 0, 3)), np.zeros((1, 0, 3)), SPHERE, np.ones((4, 1)))
     assert t_in.shape == (4, 0)
+
+
+@pytest.mark.parametrize("volume", [SPHERE, CYLINDER, SafetyVolume(kind="sphere", radius_m=120.0, horizontal_margin_m=15.0, vertical_margin_m=4.0)])
+def test_entry_exit_rows_is_bit_identical_to_entry_exit_times(volume):
+    # the planner's component-major entry point must give exactly entry_exit_times's figures,
+    # whatever the operands' layout (einsum's rounding depends on it: see entry_exit_rows)
+    rng = np.random.default_rng(17)
+    for m in (1, 2, 7, 1000, 40_000):
+        r = rng.uniform(-3000.0, 3000.0, (m, 3))
+        v = rng.uniform(-60.0, 60.0, (m, 3))
+        v[: m // 3] = 0.0  # no relative motion
+        v[m // 3 : m // 2, 2] = 0.0  # level relative motion
+        t_max = rng.uniform(0.0, 80.0, m)
+        u = rng.uniform(0.0, 30.0, m)
+        want = entry_exit_times(r, v, volume, t_max, u)
+        for rows_r, rows_v in (
+            (np.ascontiguousarray(r.T), np.ascontiguousarray(v.T)),  # C-contiguous (3, m)
+            (r.T, v.T),  # transposed views
+            (np.asfortranarray(r.T)[:, ::1], np.asfortranarray(v.T)),
+        ):
+            got = entry_exit_rows(rows_r, rows_v, volume, t_max, u)
+            assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        got = entry_exit_rows(np.ascontiguousarray(r.T), np.ascontiguousarray(v.T), volume, 30.0, 5.0)
+        want = entry_exit_times(r, v, volume, 30.0, 5.0)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    with pytest.raises(ValueError, match="rel_vel: non-finite"):
+        entry_exit_rows(np.zeros((3, 2)), np.array([[0.0, np.nan], [0.0, 0.0], [0.0, 0.0]]), SPHERE, 10.0, 0.0)

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion import geo
-from companion.geo import GeoOrigin
+from companion.core import geo
+from companion.core.geo import GeoOrigin
 
 
 def exact_enu(origin: GeoOrigin, lat_deg, lon_deg, alt_m) -> np.ndarray:

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from companion.codec import AdsbVehicle, ObstacleDistance3d
-from companion.geo import GeoOrigin, local_to_geodetic
-from companion.traffic_reports import Refused, adsb_to_report, radar_to_report
+from companion.mavlink.codec import AdsbVehicle, ObstacleDistance3d
+from companion.core.geo import GeoOrigin, local_to_geodetic
+from companion.mavlink.traffic_reports import Refused, adsb_to_report, radar_to_report
 
 HOME = GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0)
 ALL_VALID = 0x01 | 0x02 | 0x04 | 0x08
@@ -72,3 +72,27 @@ def test_radar_local_ned_and_unknown_frames() -> None:
         Refused(reason="radar_unknown_frame")
     assert radar_to_report(ObstacleDistance3d(obstacle_id=7, frame=1, x_m=math.nan, y_m=0.0, z_m=0.0), 0.0) == \
         Refused(reason="radar_non_finite")
+
+
+def test_adsb_report_is_stamped_when_the_position_was_heard() -> None:
+    # tslc: seconds since the receiver last heard this aircraft. A relayed entry 3 s old is a
+    # position from 3 s ago; a re-send of the same entry a second later is the same instant.
+    r = adsb_to_report(adsb(tslc_s=3), HOME, 100.0)
+    assert not isinstance(r, Refused) and r.t_s == 97.0
+    again = adsb_to_report(adsb(tslc_s=4), HOME, 101.0)
+    assert not isinstance(again, Refused) and again.t_s == r.t_s
+    fresh = adsb_to_report(adsb(tslc_s=0), HOME, 100.0)
+    assert not isinstance(fresh, Refused) and fresh.t_s == 100.0
+
+
+def test_a_stale_relay_does_not_overwrite_a_fresher_position_in_the_tracker() -> None:
+    from companion.config import TrackingConfig
+    from companion.core.tracking import Tracker
+
+    tr = Tracker(TrackingConfig())
+    fresh = adsb_to_report(adsb(tslc_s=0), HOME, 50.0)
+    stale = adsb_to_report(adsb(tslc_s=5), HOME, 50.5)  # heard at 45.5 s
+    assert not isinstance(fresh, Refused) and not isinstance(stale, Refused)
+    assert tr.update(fresh, 50.0)
+    assert not tr.update(stale, 50.5)
+    assert tr.counters["rejected_old"] == 1

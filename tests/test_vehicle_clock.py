@@ -1,6 +1,6 @@
 """The vehicle clock follows telemetry time stamps, at whatever rate the vehicle runs."""
 
-from companion.vehicle_clock import VehicleClock
+from companion.core.clock import VehicleClock
 
 
 def test_follows_a_sped_up_vehicle() -> None:

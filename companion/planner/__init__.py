@@ -17,11 +17,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal, Protocol
 
-from companion.model import Manoeuvre, OwnState, ThreatLevel, Waypoint
+from companion.core.model import Manoeuvre, OwnState, ThreatLevel, Waypoint
 
 if TYPE_CHECKING:  # tracking.py is another engineer's module; only its type is needed here
     from companion.config import CompanionConfig
-    from companion.tracking import TrackSet
+    from companion.core.tracking import TrackSet
 
 
 @dataclass(frozen=True, kw_only=True)

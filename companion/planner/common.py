@@ -7,8 +7,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from companion.detection import AlertState, Conflicts, SafetyVolume, closest_approach
-from companion.model import OwnState, ThreatLevel, Waypoint
+from companion.core.detection import AlertState, Conflicts, SafetyVolume, closest_approach
+from companion.core.model import OwnState, ThreatLevel, Waypoint
 from companion.planner import AvoidancePlan, RouteContext, ThreatInfo
 from companion.planner.clearance import Clearance, check
 from companion.planner.route import waypoints_ned
@@ -129,17 +129,25 @@ def threat_report(
     # ADS-B and radar id spaces are separate: key the alert memory on (id, sensor)
     levels = alerts.update(ta.keys, conflicts, safety_cfg)
     out = []
-    for n in np.flatnonzero(threat):
+    idx = np.flatnonzero(threat)
+    # one conversion to Python scalars per column (indexing numpy scalars one by one cost more
+    # than building the records); tolist() gives the same ints, bools and floats
+    cols = zip(
+        ta.ids[idx].tolist(), ta.is_radar[idx].tolist(), levels[idx].tolist(), cpa.t_cpa_s[idx].tolist(),
+        cpa.d_cpa_m[idx].tolist(), cpa.horizontal_cpa_m[idx].tolist(), cpa.vertical_cpa_m[idx].tolist(),
+        entry_s[idx].tolist(),
+    )
+    for tid, radar, lev, t_cpa, d_cpa, h_cpa, v_cpa, t_ent in cols:
         out.append(
             ThreatInfo(
-                track_id=int(ta.ids[n]),
-                is_radar=bool(ta.is_radar[n]),
-                level=ThreatLevel(int(levels[n])),
-                t_cpa_s=float(cpa.t_cpa_s[n]),
-                d_cpa_m=float(cpa.d_cpa_m[n]),
-                horizontal_cpa_m=float(cpa.horizontal_cpa_m[n]),
-                vertical_cpa_m=float(cpa.vertical_cpa_m[n]),
-                t_entry_s=float(entry_s[n]),
+                track_id=int(tid),
+                is_radar=bool(radar),
+                level=ThreatLevel(lev),
+                t_cpa_s=t_cpa,
+                d_cpa_m=d_cpa,
+                horizontal_cpa_m=h_cpa,
+                vertical_cpa_m=v_cpa,
+                t_entry_s=t_ent,
             )
         )
     out.sort(key=lambda t: t.t_entry_s)

@@ -14,7 +14,7 @@ within ``H`` and no plan active: action ``none``.
 
 - *offset targets* ``(y, h)``: ``y`` in ``{0, y0, +-f RS}`` for ``f`` in
   ``planner.lateral_offsets_m``, ``h`` in ``{0, h0, +-f E}`` for ``f`` in
-  ``planner.altitude_offsets_m`` (``E`` the volume's vertical extent), plus the offsets the
+  ``planner.altitude_offsets_extent`` (``E`` the volume's vertical extent), plus the offsets the
   active plan is flying to (so that "the same detour, held longer" is a candidate: a plan is
   extended rather than flipped), all combinations, those outside the altitude floor/ceiling
   dropped; plus speed changes ``planner.speed_factors`` on the route and combined with the
@@ -40,8 +40,8 @@ cheapest of the first non-empty tier wins:
    within ``H2`` (a detour that only pushes the conflict past the look-ahead -- the rest of a
    head-on, or a slow approach -- would be re-planned as the window slides);
 2. it keeps every remembered pass side (below);
-3. it *lasts*: clear, within ``H + COMMIT_GUARD_FRACTION * H``, of the volume inflated by the
-   *commit margin* ``COMMIT_EXTRA_M + COMMIT_GROWTH_MPS * t`` on top of the plain inflation
+3. it *lasts*: clear, within ``H + planner.commit_guard_fraction * H``, of the volume inflated by the
+   *commit margin* ``planner.commit_extra_m + planner.commit_growth_mps * t`` on top of the plain inflation
    (``t`` the time of the closest approach: prediction error grows with time, e.g. a radar
    track's velocity wobbles by 1-2 m/s). Plans are made with this spare margin and kept while
    clear with the plain one, so path-following error and track noise do not re-plan them.
@@ -56,7 +56,7 @@ maximising the minimum predicted margin (distance minus inflated radius) within 
 aside, ``feasible=False`` and level WARNING.
 
 **Side rule** (:mod:`sides`). Every committed plan records on which side (lateral; above or
-below) it passes each of its most imminent threats (``MAX_SIDE_TRACKS``), for the whole
+below) it passes each of its most imminent threats (``planner.max_side_tracks``), for the whole
 encounter: until that threat is behind, diverging and clear of the volume, or gone -- a restore
 does not end it. A candidate passing a remembered threat on the opposite side is only taken when
 no clear candidate keeps every remembered side (the old side became infeasible: walled off, or
@@ -84,15 +84,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from companion.config import CompanionConfig
-from companion.detection import AlertState, SafetyVolume, closest_approach
-from companion.model import Manoeuvre, OwnState, ThreatLevel, Waypoint
+from companion.core.detection import AlertState, SafetyVolume, closest_approach
+from companion.core.model import Manoeuvre, OwnState, ThreatLevel, Waypoint
 from companion.planner import AvoidancePlan, Decision, RouteContext
+from companion.planner.clearance import check
 from companion.planner.common import (
+    MAX_TAIL_WAYPOINTS,
     TrackArrays,
     check_paths,
     first_leg_figures,
@@ -103,9 +106,9 @@ from companion.planner.common import (
     same_plan,
     threat_report,
 )
-from companion.planner.route import RouteFrame
+from companion.planner.route import RouteFrame, waypoints_ned
 from companion.planner.sides import SideMemory, pass_sides
-from companion.planner.trajectory import VehicleLimits, sidestep
+from companion.planner.trajectory import VehicleLimits, build_segments, sidestep
 
 MAX_INTERCEPT_RAD = math.radians(50.0)  # steepest planned crossing angle onto an offset line
 MAX_INTERCEPT_MULTIROTOR_RAD = math.radians(75.0)  # a multirotor can fly (almost) sideways
@@ -114,24 +117,23 @@ NO_REJOIN_PENALTY_RS = 1.0  # cost (in RS) of a candidate that does not rejoin i
 ALT_WEIGHT = 1.0  # cost per metre of altitude change (each way)
 OFFSET_EPS_M = 1.0
 ENCOUNTER_HORIZON_FACTOR = 2.0  # candidates are checked over this many look-aheads
-COMMIT_EXTRA_M = 20.0  # a new plan should be clear with this much more inflation (margin hysteresis)...
-COMMIT_GROWTH_MPS = 1.0  # ... plus this much per second of prediction (track velocity error)
-COMMIT_GUARD_FRACTION = 0.25  # a new plan should stay clear this fraction of H past the look-ahead
+# The commit margin (planner.commit_extra_m, commit_growth_mps, commit_guard_fraction) and the side
+# memory bound (planner.max_side_tracks) are config keys.
 FUTURE_PENALTY_RS = 2.0  # cost (in RS) of a conflict just past the look-ahead (tapering to 0 at H2)
 BEST_EFFORT_GAIN_M = 10.0  # a best effort replaces a blocked plan only if its margin is this much better
 SIDE_MIN_FRACTION = 0.5  # a pass-side component counts from this fraction of the volume's extent
-MAX_SIDE_TRACKS = 8  # sides are committed against at most this many of a plan's most imminent threats
 
 
-@dataclass(frozen=True, kw_only=True)
-class _Cand:
-    """One candidate in route coordinates: knots (s, y, h, speed or None) after the ownship."""
+class _Cand(NamedTuple):
+    """One candidate in route coordinates: knots (s, y, h, speed or None) after the ownship.
+    (Immutable; a named tuple because hundreds are made per cycle, and a frozen dataclass's
+    constructor cost more than the rest of building one.)"""
 
     knots: tuple[tuple[float, float, float, float | None], ...]
     side: int  # side of the route of the first offset: -1 left, +1 right, 0 none
     kind: Manoeuvre
     rejoins: bool
-    base_cost: float
+    base_cost: float  # metres
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -148,6 +150,104 @@ class _Choice:
     reverses: bool
     lateral_m: NDArray[np.float64]
     vertical_m: NDArray[np.float64]
+
+
+class _KnotBatch:
+    """Knot sequences ``(s, y, h, speed)`` (route frame: metres, m/s or None) of ``K``
+    candidates, converted to the local frame in one vectorised pass.
+
+    ``ned`` (T, 3) and ``alt`` (T,): every knot of every candidate (NED metres; altitude up, the
+    route's altitude at ``s`` plus ``h``), candidate ``k``'s at ``ned[start[k] : start[k] +
+    count[k]]``; ``rejoin`` (K,): the route index each rejoins at (0 without knots). The
+    arithmetic is the scalar per-knot conversion's, element for element, so the waypoints are
+    bit-identical to it."""
+
+    def __init__(self, frame: RouteFrame, knots: list[tuple[tuple[float, float, float, float | None], ...]]) -> None:
+        count = [len(kn) for kn in knots]
+        self.count = count
+        self.start = np.concatenate(([0], np.cumsum(count[:-1], dtype=np.int64))).astype(np.int64) if knots else np.zeros(0, np.int64)
+        flat = [kn for seq in knots for kn in seq]
+        self.speed = [kn[3] for kn in flat]
+        self.rejoin = np.zeros(len(knots), np.int64)
+        if flat:
+            syh = np.array([kn[:3] for kn in flat], dtype=float)  # (T, 3): s, y, h
+            s = syh[:, 0]
+            self.alt = frame.alt_at(s) + syh[:, 2]
+            self.ned = frame.to_ned(s, syh[:, 1], self.alt)
+            has = np.asarray(count) > 0
+            s_last = s[(self.start + np.asarray(count) - 1)[has]]
+            self.rejoin[has] = frame.first_route_indices_after(s_last)
+        else:
+            self.alt = np.zeros(0)
+            self.ned = np.zeros((0, 3))
+
+    def waypoints(self, k: int) -> tuple[Waypoint, ...]:
+        """Candidate ``k``'s knots as waypoints."""
+        lo = int(self.start[k])
+        return tuple(
+            Waypoint(north_m=float(self.ned[i, 0]), east_m=float(self.ned[i, 1]), alt_m=float(self.alt[i]), speed_mps=self.speed[i])
+            for i in range(lo, lo + self.count[k])
+        )
+
+    def paths(self, route: RouteContext, speed_mps: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Vertices (K, M, 3) NED and leg speeds (K, M) of "fly candidate k's knots, then the
+        route from its rejoin index" for every candidate, padded to a common M by repeating the
+        last vertex: what :func:`common.path_vertices` and :func:`common.segments_for` build from
+        the waypoint objects, without making them (the same values, gathered; a waypoint's
+        speed holds until the next one that sets a speed, ``speed_mps`` before the first)."""
+        wps = route.waypoints
+        K = len(self.count)
+        T = self.ned.shape[0]
+        count = np.asarray(self.count, dtype=np.int64)
+        n_tail = np.clip(np.minimum(self.rejoin + MAX_TAIL_WAYPOINTS, len(wps)) - self.rejoin, 0, None)
+        length = count + n_tail
+        if K == 0 or not (length > 0).all():
+            return self._paths_slow(route, speed_mps)
+        table = np.concatenate([self.ned, waypoints_ned(wps) if wps else np.zeros((0, 3))], axis=0)
+        # speeds of the table rows, NaN where a waypoint keeps the speed in force
+        table_spd = np.array([np.nan if v is None else v for v in self.speed] + [np.nan if w.speed_mps is None else w.speed_mps for w in wps])
+        M = int(length.max())
+        jj = np.minimum(np.arange(M)[None, :], (length - 1)[:, None])  # (K, M): padding repeats the last
+        idx = np.where(jj < count[:, None], self.start[:, None] + jj, T + self.rejoin[:, None] + (jj - count[:, None]))
+        raw = table_spd[idx]
+        # carry each set speed forward (the first ones keep speed_mps)
+        last = np.maximum.accumulate(np.where(np.isnan(raw), -1, np.arange(M)[None, :]), axis=1)
+        spd = np.where(last >= 0, np.take_along_axis(raw, np.maximum(last, 0), axis=1), speed_mps)
+        return table[idx], spd
+
+    def _paths_slow(self, route: RouteContext, speed_mps: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`paths` one candidate at a time, for the cases the vectorised one leaves out
+        (no candidates; a candidate with nothing to fly, which then holds the leg start)."""
+        wps = route.waypoints
+        T = self.ned.shape[0]
+        table = np.concatenate([self.ned, waypoints_ned(list(wps) + [route.leg_start])], axis=0)
+        leg_start_row = T + len(wps)
+        tail_spd = [w.speed_mps for w in wps]
+        rows: list[list[int]] = []
+        speeds: list[list[float]] = []
+        for k in range(len(self.count)):
+            lo = int(self.start[k])
+            rej = int(self.rejoin[k])
+            tail = range(rej, min(rej + MAX_TAIL_WAYPOINTS, len(wps)))
+            idx = list(range(lo, lo + self.count[k])) + [T + i for i in tail]
+            spds = self.speed[lo : lo + self.count[k]] + [tail_spd[i] for i in tail]
+            if not idx:  # nothing to fly: the leg start, as path_vertices
+                idx, spds = [leg_start_row], [route.leg_start.speed_mps]
+            sp: list[float] = []
+            cur = speed_mps
+            for w_spd in spds:
+                if w_spd is not None:
+                    cur = w_spd
+                sp.append(cur)
+            rows.append(idx)
+            speeds.append(sp)
+        if not rows:
+            return np.zeros((0, 1, 3)), np.zeros((0, 1))
+        M = max(len(r) for r in rows)
+        for r, sp in zip(rows, speeds):
+            r.extend([r[-1]] * (M - len(r)))
+            sp.extend([sp[-1]] * (M - len(sp)))
+        return table[np.array(rows)], np.array(speeds, dtype=float)
 
 
 class OptimalPlanner:
@@ -171,8 +271,8 @@ class OptimalPlanner:
         self.sides = SideMemory(
             SIDE_MIN_FRACTION * self.volume.horizontal_extent_m, SIDE_MIN_FRACTION * self.volume.vertical_extent_m
         )
-        self.commit_extra_m = min(COMMIT_EXTRA_M, self.volume.horizontal_extent_m, self.volume.vertical_extent_m)
-        self.commit_guard_s = COMMIT_GUARD_FRACTION * cfg.safety.lookahead_s
+        self.commit_extra_m = min(cfg.planner.commit_extra_m, self.volume.horizontal_extent_m, self.volume.vertical_extent_m)
+        self.commit_guard_s = cfg.planner.commit_guard_fraction * cfg.safety.lookahead_s
         self._max_intercept_rad = MAX_INTERCEPT_MULTIROTOR_RAD if cfg.vehicle.type == "multirotor" else MAX_INTERCEPT_RAD
         self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0}
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
@@ -199,35 +299,25 @@ class OptimalPlanner:
             lead = max(lead, abs(dh) / rate * v)
         return lead
 
-    def _alt_ok(self, frame: RouteFrame, s: float, h: float) -> bool:
-        a = float(frame.alt_at(s)) + h
-        return self.limits.min_alt_m <= a <= self.limits.max_alt_m
-
     def _knots_to_wps(self, frame: RouteFrame, knots) -> tuple[Waypoint, ...]:  # noqa: ANN001
-        out = []
-        for s, y, h, spd in knots:
-            alt = float(frame.alt_at(s)) + h
-            p = frame.to_ned(s, y, alt)
-            out.append(Waypoint(north_m=float(p[0]), east_m=float(p[1]), alt_m=alt, speed_mps=spd))
-        return tuple(out)
-
-    def _rejoin_index(self, frame: RouteFrame, cand: _Cand) -> int:
-        return frame.first_route_index_after(cand.knots[-1][0]) if cand.knots else 0
+        """Waypoints of one knot sequence ``(s, y, h, speed)`` (route frame, metres, m/s)."""
+        if not knots:
+            return ()
+        return _KnotBatch(frame, [tuple(knots)]).waypoints(0)
 
     def _nominal_knots(self, s0: float, y0: float, h0: float, v: float) -> tuple:
         if abs(y0) <= self.limits.acceptance_radius_m and abs(h0) <= 10.0:
             return ()
         return ((s0 + self._lead(y0, h0, v), 0.0, 0.0, None),)
 
-    def _kind(self, knots, y0: float, h0: float, speed: float | None) -> Manoeuvre:  # noqa: ANN001
+    def _kind(self, knots, y0: float, h0: float, speed: float | None, rs: float, ext: float) -> Manoeuvre:  # noqa: ANN001
         """The manoeuvre a plan is reported as: a speed change, else the side of the route (or the
-        altitude sense) of its largest excursion, normalised by RS and E. A plan that only
-        returns to the route is named by the direction of that move."""
+        altitude sense) of its largest excursion, normalised by RS and E (``rs``, ``ext``: the
+        volume's horizontal and vertical extents, metres). A plan that only returns to the route
+        is named by the direction of that move."""
         cruise = self.limits.cruise_speed_mps
         if speed is not None and abs(speed - cruise) > 0.5:
             return Manoeuvre.FASTER if speed > cruise else Manoeuvre.SLOWER
-        rs = self.volume.horizontal_extent_m
-        ext = self.volume.vertical_extent_m
         y_big = max((k[1] for k in knots), key=abs, default=0.0)
         h_big = max((k[2] for k in knots), key=abs, default=0.0)
         if abs(h_big) / ext >= abs(y_big) / rs and abs(h_big) > OFFSET_EPS_M:
@@ -273,10 +363,26 @@ class OptimalPlanner:
         D = v * self.horizon_s
         s_route_end = frame.length_m
         lat = sorted({0.0, round(y0, 1), *extra_lat, *(f * rs for f in pc.lateral_offsets_m), *(-f * rs for f in pc.lateral_offsets_m)})
-        alt = sorted({0.0, round(h0, 1), *extra_alt, *(f * ext for f in pc.altitude_offsets_m), *(-f * ext for f in pc.altitude_offsets_m)})
+        alt = sorted({0.0, round(h0, 1), *extra_alt, *(f * ext for f in pc.altitude_offsets_extent), *(-f * ext for f in pc.altitude_offsets_extent)})
         speeds = sorted({min(max(f * cruise, self.limits.min_speed_mps), self.limits.max_speed_mps) for f in pc.speed_factors} - {cruise})
         ends = (s_conf_end, s_conf_end + 3.0 * rs, s0 + D)
         out: list[_Cand] = []
+        # (s, h) points whose altitude must lie within the vehicle's floor and ceiling, per
+        # candidate in `out`: checked in one vectorised pass at the end (a scalar np.interp per
+        # point cost more than building the candidate)
+        alt_checks: list[list[tuple[float, float]]] = []
+        min_alt, max_alt = self.limits.min_alt_m, self.limits.max_alt_m
+        # on a route at one altitude the route's altitude is that constant everywhere (np.interp
+        # of constant values returns them exactly): the check is then immediate
+        const_alt = frame.const_alt_m
+        leads: dict[tuple[float, float], float] = {}  # _lead per (dy, dh): v is fixed here
+
+        def lead_of(dy: float, dh: float) -> float:
+            key = (dy, dh)
+            got = leads.get(key)
+            if got is None:
+                got = leads[key] = self._lead(dy, dh, v)
+            return got
 
         def add(targets: list[tuple[float, float, float | None]], s_switch: list[float], end: float, side: int) -> None:
             knots = []
@@ -284,13 +390,16 @@ class OptimalPlanner:
             s, y, h = s0, y0, h0
             cost = 0.0
             spd_used = None
+            checks: list[tuple[float, float]] = []
             for i, (ty, th, spd) in enumerate(targets):
-                lead = self._lead(ty - y, th - h, v)
+                lead = lead_of(ty - y, th - h)
                 s_in = s + lead if i == 0 else max(s_switch[i - 1], s + 1.0) + lead
                 if i > 0:
                     knots.append((max(s_switch[i - 1], s + 1.0), y, h, None))
-                if not self._alt_ok(frame, s_in, th):
-                    return
+                if const_alt is None:
+                    checks.append((s_in, th))
+                elif not (min_alt <= const_alt + th <= max_alt):
+                    return  # outside the altitude floor/ceiling
                 if lead > 1.0 or i > 0:
                     knots.append((s_in, ty, th, spd))
                 elif spd is not None:
@@ -298,7 +407,7 @@ class OptimalPlanner:
                 cost += math.hypot(lead, ty - y) - lead + ALT_WEIGHT * abs(th - h)
                 spd_used = spd if spd is not None else spd_used
                 s, y, h = s_in, ty, th
-            back = self._lead(y, h, v)
+            back = lead_of(y, h)
             s_end = min(max(end, s + 1.0), s_route_end - back)
             if s_end > s + 1.0:
                 knots.append((s_end, y, h, carry))
@@ -319,16 +428,19 @@ class OptimalPlanner:
                 return
             if spd_used is not None and not rejoins:
                 return  # a speed change that only defers the conflict past the window
-            kind = self._kind(knots, y0, h0, spd_used)
+            kind = self._kind(knots, y0, h0, spd_used, rs, ext)
             if knots[0][3] is None and abs(v_force - cruise) > 0.5:
                 # the vehicle holds a speed an earlier plan set: command cruise explicitly
                 knots[0] = (*knots[0][:3], cruise)
             if side < 0:
                 cost += 1.0  # ties go right (rules of the air)
-            out.append(_Cand(knots=tuple(knots), side=side, kind=kind, rejoins=rejoins, base_cost=cost))
+            out.append(_Cand(tuple(knots), side, kind, rejoins, cost))
+            alt_checks.append(checks)
 
         def sgn(y: float) -> int:
-            return int(np.sign(y)) if abs(y) > OFFSET_EPS_M else 0
+            if abs(y) <= OFFSET_EPS_M:
+                return 0
+            return 1 if y > 0 else -1
 
         for end in ends if not chains else ():
             for y in lat:
@@ -352,26 +464,35 @@ class OptimalPlanner:
                     if abs(h) > OFFSET_EPS_M:  # climb over the first part, then sidestep
                         for y2 in lat:
                             add([(0.0, h, None), (y2, h, None)], [sw], s0 + D, sgn(y2))
-        return out
+        if not out or const_alt is not None:
+            return out
+        # drop the candidates with a knot outside the altitude floor/ceiling (order kept)
+        n_chk = [len(c) for c in alt_checks]
+        pts = np.array([p for c in alt_checks for p in c])  # (P, 2): s, h
+        a = frame.alt_at(pts[:, 0]) + pts[:, 1]
+        ok = (min_alt <= a) & (a <= max_alt)
+        ok_c = np.logical_and.reduceat(ok, np.cumsum([0] + n_chk[:-1]))
+        return [c for c, keep in zip(out, ok_c.tolist()) if keep]
 
     # ---------------------------------------------------------------- evaluation
     def _check(self, own: OwnState, paths: list, ta: TrackArrays):  # noqa: ANN202
         """Check ``paths`` over the encounter horizon; separation statistics within ``H``."""
         return check_paths(
             own, paths, ta, self.volume, self.limits, self.encounter_horizon_s, self.cfg.planner.margin_m,
-            extra_m=self.commit_extra_m, extra_growth_mps=COMMIT_GROWTH_MPS, margin_horizon_s=self.horizon_s,
+            extra_m=self.commit_extra_m, extra_growth_mps=self.cfg.planner.commit_growth_mps, margin_horizon_s=self.horizon_s,
         )
 
     def _evaluate(self, own: OwnState, route: RouteContext, frame: RouteFrame, ta: TrackArrays, cands: list[_Cand]):  # noqa: ANN202
-        paths = []
-        wps_list = []
-        for c in cands:
-            wps = self._knots_to_wps(frame, c.knots)
-            rej = self._rejoin_index(frame, c)
-            wps_list.append((wps, rej))
-            paths.append(path_vertices(wps, route, rej, self._v_force))
-        segs, clr = self._check(own, paths, ta)
-        return wps_list, segs, clr
+        """Segments of every candidate over the encounter horizon and their clearance; the
+        candidates' waypoints as a :class:`_KnotBatch` (only the chosen one is made objects)."""
+        batch = _KnotBatch(frame, [c.knots for c in cands])
+        verts, spd = batch.paths(route, self._v_force)
+        segs = build_segments(own.pos_ned, own.vel_ned, verts, spd, self.limits, self.encounter_horizon_s)
+        clr = check(
+            segs, ta.pos, ta.vel, self.volume, ta.inflate + self.cfg.planner.margin_m,
+            extra_m=self.commit_extra_m, extra_growth_mps=self.cfg.planner.commit_growth_mps, margin_horizon_s=self.horizon_s,
+        )
+        return batch, segs, clr
 
     def _search(
         self, own: OwnState, route: RouteContext, frame: RouteFrame, ta: TrackArrays, v: float, s_conf_end: float,
@@ -389,14 +510,14 @@ class OptimalPlanner:
         pen = self.cfg.planner.side_change_penalty * D
         extra_lat, extra_alt = self._plan_offsets(frame)
         keys = ta.keys[side_idx]
-        stages = []  # (cands, wps_list, clr, cost, clear, reverses, lateral, vertical)
+        stages = []  # (cands, batch, clr, cost, clear, reverses, lateral, vertical, lasting, segs, resolves)
         total = 0
         for chains in (False, True):
             cands = self._candidates(frame, s0, y0, h0, v, s_conf_end, chains, self._v_force, extra_lat, extra_alt)
             if not cands:
                 continue
             total += len(cands)
-            wps_list, segs, clr = self._evaluate(own, route, frame, ta, cands)
+            batch, segs, clr = self._evaluate(own, route, frame, ta, cands)
             first = clr.first_entry_s
             clear = first > H
             # clear of the threats being avoided for the whole encounter, not merely deferred
@@ -415,7 +536,7 @@ class OptimalPlanner:
                 lateral[ck], vertical[ck], _ = pass_sides(segs.take(ck), ta.pos[side_idx], ta.vel[side_idx])
                 if self.sides:
                     reverses[ck] = self.sides.reversals(keys, lateral[ck], vertical[ck])
-            stages.append((cands, wps_list, clr, cost, clear, reverses, lateral, vertical, lasting, segs, resolves))
+            stages.append((cands, batch, clr, cost, clear, reverses, lateral, vertical, lasting, segs, resolves))
             if (resolves & ~reverses).any():
                 break  # a side-keeping candidate that resolves the threats: no chains needed
         self.last_candidates = total
@@ -423,8 +544,8 @@ class OptimalPlanner:
             return None
 
         def choice(st, k: int, feasible: bool) -> _Choice:  # noqa: ANN001
-            cands, wps_list, clr, _, clear, reverses, lateral, vertical, _, segs, _ = st
-            wps, rej = wps_list[k]
+            cands, batch, clr, _, clear, reverses, lateral, vertical, _, segs, _ = st
+            wps, rej = batch.waypoints(k), int(batch.rejoin[k])
             if not clear[k] and side_idx.size:
                 lat_k, vert_k, _ = pass_sides(segs.take(np.array([k])), ta.pos[side_idx], ta.vel[side_idx])
                 lateral, vertical = lateral.copy(), vertical.copy()
@@ -597,12 +718,12 @@ class OptimalPlanner:
             # along-route position of each conflicting track when we would meet it
             t_e = nominal_entry[conflicting]
             p_e = ta.pos[conflicting] + ta.vel[conflicting] * t_e[:, None]
-            s_e = np.array([frame.project(p)[0] for p in p_e])
+            s_e, _ = frame.project_many(p_e)
             s_conf_end = float(max(s_e.max(), s0)) + rs + self.cfg.planner.margin_m
         else:
             s_conf_end = s0 + rs
         # pass sides matter for the tracks remembered and the most imminent ones this plan is for
-        imminent = conflicting[np.argsort(nominal_entry[conflicting])][:MAX_SIDE_TRACKS]
+        imminent = conflicting[np.argsort(nominal_entry[conflicting])][:self.cfg.planner.max_side_tracks]
         side_idx = np.union1d(self._memory_indices(ta), imminent).astype(np.int64)
         found = self._search(own, route, frame, ta, v, s_conf_end, side_idx, conflicting.astype(np.int64))
         if found is None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from companion.model import Waypoint
+from companion.core.model import Waypoint
 from companion.planner import RouteContext
 
 EXTEND_M = 1.0e5  # the last leg is extended this far (a straight continuation)
@@ -38,6 +38,8 @@ class RouteFrame:
         self.s = np.concatenate([[0.0], np.cumsum(seg_len)])  # along distance of each vertex
         self.length_m = float(self.s[-1])
         self.n_waypoints = len(route.waypoints)
+        # the altitude when every vertex has the same one (alt_at is then exactly it), else None
+        self.const_alt_m: float | None = float(xyz[0, 2]) if bool(np.all(xyz[:, 2] == xyz[0, 2])) else None
 
     def project(self, pos_ned: ArrayLike) -> tuple[float, float]:
         """``(s, y)`` of a position on the route, using the nearest leg (first leg preferred on ties)."""
@@ -55,6 +57,32 @@ class RouteFrame:
             if dist < best[0] - 1e-6:
                 best = (dist, self.s[i] + ac, y)
         return float(best[1]), float(best[2])
+
+    def project_many(self, pos_ned: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`project` of each of ``P`` positions ``(P, >=2)`` (NED metres): ``(s, y)``, (P,)
+        each. Same arithmetic as :meth:`project` (the dot products written out as ``a0 b0 +
+        a1 b1``, which is what the scalar ``@`` computes; a batched matmul may round
+        differently), so the results are bit-identical to it."""
+        p = np.asarray(pos_ned, float).reshape(-1, np.shape(pos_ned)[-1])
+        px, py = p[:, 0], p[:, 1]
+        best_d = np.full(px.shape, np.inf)
+        best_s = np.zeros(px.shape)
+        best_y = np.zeros(px.shape)
+        n_legs = len(self.dir)
+        for i in range(n_legs):
+            r0 = px - self.pts[i, 0]
+            r1 = py - self.pts[i, 1]
+            a = r0 * self.dir[i, 0] + r1 * self.dir[i, 1]
+            hi = np.inf if i == n_legs - 1 else self.s[i + 1] - self.s[i]
+            lo = -np.inf if i == 0 else 0.0
+            ac = np.minimum(np.maximum(a, lo), hi)
+            y = r0 * self.normal[i, 0] + r1 * self.normal[i, 1]
+            dist = np.hypot(a - ac, y)
+            better = dist < best_d - 1e-6
+            best_d = np.where(better, dist, best_d)
+            best_s = np.where(better, self.s[i] + ac, best_s)
+            best_y = np.where(better, y, best_y)
+        return best_s, best_y
 
     def leg_index(self, s: ArrayLike) -> NDArray[np.int64]:
         return np.clip(np.searchsorted(self.s, np.asarray(s, float), side="right") - 1, 0, len(self.dir) - 1)
@@ -80,6 +108,15 @@ class RouteFrame:
             if self.s[v] > s + 1e-6:
                 return max(int(self.index_map[v]) - 1, 0)
         return self.n_waypoints  # past the last waypoint
+
+    def first_route_indices_after(self, s: ArrayLike) -> NDArray[np.int64]:
+        """:meth:`first_route_index_after` of each along-route distance in ``s`` (metres), (P,)."""
+        x = np.asarray(s, float) + 1e-6
+        v = np.searchsorted(self.s[1:], x, side="right") + 1  # first vertex with self.s[v] > x
+        inside = v < len(self.s)
+        out = np.full(x.shape, self.n_waypoints, dtype=np.int64)
+        out[inside] = np.maximum(self.index_map[v[inside]] - 1, 0)
+        return out
 
     def route_tail(self, index: int, waypoints: tuple[Waypoint, ...]) -> list[Waypoint]:
         return list(waypoints[index:])

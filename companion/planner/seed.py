@@ -3,10 +3,10 @@
 Per cycle (pure; ``now`` in seconds):
 
 1. Detection as in the paper: straight-line CPA of every track on the current velocity
-   (eqs 3-6, :func:`companion.detection.detect_conflicts`, no uncertainty inflation). Threats are
+   (eqs 3-6, :func:`companion.core.detection.detect_conflicts`, no uncertainty inflation). Threats are
    the tracks entering the safety volume within the look-ahead ("d < RS").
 2. The single most imminent threat (smallest ``t_Q``) is the primary; the manoeuvre comes from
-   the rule table a)-f) (:mod:`companion.manoeuvre`).
+   the rule table a)-f) (:mod:`companion.core.manoeuvre`).
 3. Waypoints (direction change): ``Q`` is our position at ``t_Q`` on the original (straight)
    track; ``t1 = Q - RS u`` and ``t2 = Q + RS u`` lie at distance RS before and after it
    (``u`` our course). They are offset sideways by the horizontal travel of eq 10,
@@ -45,9 +45,9 @@ import math
 import numpy as np
 
 from companion.config import CompanionConfig
-from companion.detection import AlertState, SafetyVolume, detect_conflicts
-from companion.manoeuvre import Encounter, Limits, RuleDecision, choose_manoeuvre, encounter, right_normal
-from companion.model import Manoeuvre, OwnState, ThreatLevel, Waypoint
+from companion.core.detection import AlertState, SafetyVolume, detect_conflicts
+from companion.core.manoeuvre import Encounter, Limits, RuleDecision, choose_manoeuvre, encounter, right_normal
+from companion.core.model import Manoeuvre, OwnState, ThreatLevel, Waypoint
 from companion.planner import AvoidancePlan, Decision, RouteContext
 from companion.planner.common import (
     TrackArrays,

@@ -180,11 +180,13 @@ def build_segments(
     v0 = np.asarray(start_vel_ned, float)
     h0 = math.hypot(v0[0], v0[1])
     course0 = np.array([v0[0] / h0, v0[1] / h0]) if h0 > 1e-6 else None
-    prev = np.broadcast_to(course0 if course0 is not None else np.array([1.0, 0.0]), (K, 2)).copy()
-    for j in range(M):
-        bad = dl[:, j] <= 1e-9
-        du[bad, j] = prev[bad]
-        prev = du[:, j].copy()
+    # (each degenerate leg takes the direction of the last good one before it: a forward fill
+    # by index, the same copies as a loop over the legs)
+    first = course0 if course0 is not None else np.array([1.0, 0.0])
+    last_good = np.maximum.accumulate(np.where(dl > 1e-9, np.arange(M)[None, :], -1), axis=1)  # (K, M)
+    if (last_good != np.arange(M)[None, :]).any():
+        filled = np.take_along_axis(du, np.maximum(last_good, 0)[..., None], axis=1)
+        du = np.where((last_good >= 0)[..., None], filled, first)
     ext_len = spd[:, -1] * horizon_s
     end = P[:, -1].copy()
     end[:, :2] += du[:, -1] * ext_len[:, None]
@@ -259,11 +261,10 @@ def build_segments(
     seg_spd = np.empty((K, S))
     seg_spd[:, 0] = spd_full[:, 0]
     seg_spd[:, 1] = spd_full[:, 0]
-    for j in range(M):
-        b = 2 + 3 * j
-        seg_spd[:, b] = spd_full[:, j]  # straight into vertex j+1 (on leg j)
-        seg_spd[:, b + 1] = spd_full[:, j]  # T1 -> Mid
-        seg_spd[:, b + 2] = spd_full[:, j + 1]  # Mid -> T2
+    tri_spd = seg_spd[:, 2 : 2 + 3 * M].reshape(K, M, 3)  # a view: per vertex j ...
+    tri_spd[:, :, 0] = spd_full[:, :M]  # ... straight into vertex j+1 (on leg j)
+    tri_spd[:, :, 1] = spd_full[:, :M]  # ... T1 -> Mid
+    tri_spd[:, :, 2] = spd_full[:, 1 : M + 1]  # ... Mid -> T2
     seg_spd[:, -1] = spd_full[:, -1]
     delta_p = pts[:, 1:] - pts[:, :-1]
     hl = np.hypot(delta_p[..., 0], delta_p[..., 1])

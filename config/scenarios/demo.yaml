@@ -5,7 +5,7 @@
 # the 150 m safety radius if nobody avoids (see docs/sim_vehicle.md for the measured CPAs).
 name: demo
 origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_amsl_m: 488.0}
-duration_s: 330
+duration_s: 420  # a time limit, not a target: the avoided route takes 310-335 s
 vehicle:
   type: fixed_wing
   cruise_speed_mps: 20

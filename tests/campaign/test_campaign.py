@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.campaign import CampaignError, CampaignSpec, reduce_chunks, existing_chunks, run_campaign
+from companion.sim.campaign import CampaignError, CampaignSpec, reduce_chunks, existing_chunks, run_campaign
 from sim_vehicle.scenario import load_scenario
 
 pytest.importorskip("distributed")

@@ -20,7 +20,7 @@ import yaml
 
 from companion import cli as companion_cli
 from companion.config import load_config
-from companion.link import parse_url as companion_url
+from companion.runtime.link import parse_url as companion_url
 from sim_vehicle import cli as sim_cli
 from sim_vehicle.endpoint import parse_url as sim_url
 from sim_vehicle.scenario import load_scenario

@@ -17,9 +17,9 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.demo import operator_mission_matches
+from companion.sim.demo import operator_mission_matches
 from sim_vehicle.scenario import load_scenario
-from tests.integration.harness import SCENARIOS, Proc, start_sim
+from tests.fakes.sim_process import SCENARIOS, Proc, start_sim
 
 pytestmark = pytest.mark.timeout(120)
 INTRUDER = 0xA1B2C3

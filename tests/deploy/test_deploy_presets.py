@@ -1,4 +1,4 @@
-"""config/arducopter.yaml, arduplane.yaml, px4.yaml: they load with the real schema, carry the
+"""config/arducopter.yaml, arduplane.yaml, px4.yaml, px4plane.yaml: they load with the real schema, carry the
 limits of the airframe they name, and - flown in fast time with a scenario vehicle built from
 those very limits - avoid a head-on intruder and hand the operator's mission back."""
 
@@ -10,12 +10,12 @@ from pathlib import Path
 import pytest
 
 from companion.config import CompanionConfig, load_config
-from companion.demo import operator_mission_matches
-from companion.fastsim import run_scenario
+from companion.sim.demo import operator_mission_matches
+from companion.sim.fastsim import run_scenario
 from sim_vehicle.scenario import Scenario, scenario_from_dict
 
 ROOT = Path(__file__).resolve().parents[2]
-PRESETS = {"arducopter": "multirotor", "arduplane": "fixed_wing", "px4": "multirotor"}
+PRESETS = {"arducopter": "multirotor", "arduplane": "fixed_wing", "px4": "multirotor", "px4plane": "fixed_wing"}
 NMAC_HORIZONTAL_M = 152.4
 NMAC_VERTICAL_M = 30.5
 

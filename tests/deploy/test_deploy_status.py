@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from companion import codec
+from companion.mavlink import codec
 from companion.cli import build_parser
-from companion.codec import (
+from companion.mavlink.codec import (
     AdsbVehicle,
     Collision,
     GlobalPositionInt,
@@ -21,8 +21,8 @@ from companion.codec import (
     ObstacleDistance3d,
     Statustext,
 )
-from companion.geo import GeoOrigin, local_to_geodetic
-from companion.status_cli import StatusBoard, render
+from companion.core.geo import GeoOrigin, local_to_geodetic
+from companion.cli.status import StatusBoard, render
 
 ROOT = Path(__file__).resolve().parents[2]
 HOME = GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0)

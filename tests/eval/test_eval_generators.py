@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from companion.config import CompanionConfig, ConfigError
-from companion.eval.arena import arena_from_dict, arena_scenario, load_arena
-from companion.eval.encounters import (
+from companion.sim.eval.arena import arena_from_dict, arena_scenario, load_arena
+from companion.sim.eval.encounters import (
     MIN_REL_SPEED_MPS,
     MIN_START_RANGE_M,
     OWN_ALT_M,
@@ -17,7 +17,7 @@ from companion.eval.encounters import (
     encounter_scenario,
     sample_encounter,
 )
-from companion.eval.runner import fly
+from companion.sim.eval.runner import fly
 
 
 def test_encounters_depend_on_the_index_alone():

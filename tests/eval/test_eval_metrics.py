@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from companion.eval.metrics import breakdown_density, encounter_metrics, table1_row, target_verdicts
-from companion.eval.runner import event_counts
+from companion.sim.eval.metrics import breakdown_density, encounter_metrics, table1_row, target_verdicts
+from companion.sim.eval.runner import event_counts
 
 
 def test_flicker_counts_alerts_raised_again_after_a_clear_and_reversals_count_sense_changes():

@@ -14,7 +14,7 @@ import pytest
 from bench import encounters as enc_bench
 from bench import table1 as t1_bench
 from bench.run import FLOORS, check
-from companion.eval.metrics import encounter_metrics
+from companion.sim.eval.metrics import encounter_metrics
 
 N_ENCOUNTERS = 150
 N_ARENAS = 20

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from companion.eval.stats import paired_ratio, proportion, quantile
+from companion.sim.eval.stats import paired_ratio, proportion, quantile
 
 
 def test_wilson_interval_matches_the_textbook_values():

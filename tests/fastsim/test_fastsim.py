@@ -16,10 +16,10 @@ import pytest
 
 from companion.cli import main as cli_main
 from companion.config import CompanionConfig
-from companion.fastsim import FastSimResult, effective_config, run_scenario
-from companion.model import MAV_CMD_DO_CHANGE_SPEED, Manoeuvre, OwnState, ThreatLevel, Waypoint
+from companion.sim.fastsim import FastSimResult, effective_config, run_scenario
+from companion.core.model import MAV_CMD_DO_CHANGE_SPEED, Manoeuvre, OwnState, ThreatLevel, Waypoint
 from companion.planner import AvoidancePlan, Decision, RouteContext, ThreatInfo
-from companion.tracking import TrackSet
+from companion.core.tracking import TrackSet
 from sim_vehicle.scenario import scenario_from_dict
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -94,7 +94,7 @@ def test_none_strategy_flies_into_the_conflict() -> None:
     assert s["min_distance_m"] < RS  # the geometry genuinely conflicts without avoidance
     assert s["mission_uploads"] == 0 and s["strategy"] == "none"
     assert not [e for e in res.events if e["type"] in ("manoeuvre", "upload")]
-    # Summary keys of the sim-vehicle format (DESIGN.md section 5) plus ours.
+    # Summary keys of the sim-vehicle format (docs/interfaces.md) plus ours.
     for key in ("scenario", "sim_time_s", "completed", "min_distance_m", "closest_approach", "mission_uploads",
                 "final_mission", "path_length_m", "nominal_path_length_m", "max_path_deviation_m", "tracker"):
         assert key in s

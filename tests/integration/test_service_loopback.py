@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from companion.demo import operator_mission_matches
-from companion.fastsim import run_scenario
+from companion.sim.demo import operator_mission_matches
+from companion.sim.fastsim import run_scenario
 from sim_vehicle.scenario import load_scenario
 
-from .harness import SCENARIOS, start_sim
+from tests.fakes.sim_process import SCENARIOS, start_sim
 
 RS_M = 150.0
 
@@ -106,9 +106,9 @@ def test_ground_station_mission_mid_avoidance_becomes_the_plan(tmp_path: Path) -
     """An operator replacing the mission from a ground station while an avoidance is active:
     the companion adopts the new mission as the plan, keeps protecting the flight on it, and
     never "restores" the old one over it."""
-    from companion.geo import GeoOrigin
+    from companion.core.geo import GeoOrigin
 
-    from .gcs import Gcs
+    from tests.fakes.gcs import Gcs
 
     scenario = load_scenario(SCENARIOS / "head_on.yaml")
     origin = GeoOrigin(lat_deg=scenario.origin.lat_deg, lon_deg=scenario.origin.lon_deg,
@@ -136,7 +136,7 @@ def test_ground_station_mission_mid_avoidance_becomes_the_plan(tmp_path: Path) -
 
 
 def local_to_geodetic_2(origin, north_m: float, east_m: float) -> tuple[float, float]:  # noqa: ANN001
-    from companion.geo import local_to_geodetic
+    from companion.core.geo import local_to_geodetic
 
     lat, lon, _ = local_to_geodetic(origin, north_m, east_m, 0.0)
     return lat, lon

@@ -7,20 +7,20 @@ import math
 
 import pytest
 
-from companion import codec
-from companion.bus import Bus
-from companion.codec import GlobalPositionInt, Heartbeat, MissionAck
-from companion.link import LinkError, parse_url
-from companion.mission_file import (
+from companion.mavlink import codec
+from companion.runtime.bus import Bus
+from companion.mavlink.codec import GlobalPositionInt, Heartbeat, MissionAck
+from companion.runtime.link import LinkError, parse_url
+from companion.mavlink.mission_file import (
     MissionFileError,
     format_mission,
     parse_mission_text,
     read_mission_file,
     write_mission_file,
 )
-from companion.mission_protocol import Flavour
-from companion.model import MissionItem
-from companion.vehicle_state import HeartbeatSchedule, LinkEvent, LinkState, VehicleMonitor, our_heartbeat
+from companion.mavlink.mission_protocol import Flavour
+from companion.core.model import MissionItem
+from companion.mavlink.vehicle_state import HeartbeatSchedule, LinkEvent, LinkState, VehicleMonitor, our_heartbeat
 
 
 def pos(i: int) -> GlobalPositionInt:

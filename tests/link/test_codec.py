@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion import codec
-from companion.codec import (
+from companion.mavlink import codec
+from companion.mavlink.codec import (
     AdsbVehicle,
     CommandLong,
     GenericMessage,
@@ -23,7 +23,7 @@ from companion.codec import (
     Statustext,
     SysStatus,
 )
-from companion.model import MissionItem
+from companion.core.model import MissionItem
 
 
 def sender(**kw) -> Sender:
@@ -224,3 +224,25 @@ def test_signing_key_file_formats():
     assert codec.parse_signing_key(key.hex().encode() + b"\n") == key
     with pytest.raises(ValueError, match="keyfile: expected 32 raw bytes or 64 hex"):
         codec.parse_signing_key(b"short", source="keyfile")
+
+
+def test_the_wire_numbers_typed_in_messages_are_the_dialects() -> None:
+    # companion.mavlink.messages types MAVLink numbers once, without pymavlink; they must be the
+    # ardupilotmega dialect's own values.
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from companion.mavlink import messages
+
+    names = [n for n in vars(messages) if n.startswith(("MAV_", "ADSB_")) and n != "MAV_CMD_IDS"]
+    assert len(names) >= 50
+    for name in names:
+        assert getattr(messages, name) == getattr(mav, name), name
+    known = {k for k, v in mav.enums["MAV_CMD"].items() if not v.name.endswith("_ENUM_END")}
+    assert messages.MAV_CMD_IDS == known
+    for code, entry in mav.enums["MAV_MISSION_RESULT"].items():
+        if not entry.name.endswith("_ENUM_END"):
+            assert messages.mission_result_name(code) == entry.name
+    for code, entry in mav.enums["MAV_RESULT"].items():
+        if not entry.name.endswith("_ENUM_END"):
+            assert messages.command_result_name(code) == entry.name
+    assert messages.mission_result_name(99) == "code 99"

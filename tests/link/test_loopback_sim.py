@@ -10,8 +10,8 @@ import pytest
 
 from companion.cli import main as companion_main
 from companion.config import MavlinkConfig
-from companion.mission_file import read_mission_file
-from companion.mission_protocol import (
+from companion.mavlink.mission_file import read_mission_file
+from companion.mavlink.mission_protocol import (
     DownloadTransfer,
     Flavour,
     MissionError,
@@ -19,9 +19,9 @@ from companion.mission_protocol import (
     UploadAndVerify,
     compare_missions,
 )
-from companion.model import MissionItem
-from companion.vehicle_link import VehicleLink, run_transfer
-from link_helpers import LossyRelay, SimProcess
+from companion.core.model import MissionItem
+from companion.runtime.vehicle_link import VehicleLink, run_transfer
+from tests.fakes.link import LossyRelay, SimProcess
 
 FAST = Timing(step_timeout_s=0.4, max_retries=5)
 

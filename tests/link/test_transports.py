@@ -9,14 +9,14 @@ import sys
 
 import pytest
 
-from companion import codec
-from companion.codec import Heartbeat, MissionAck, MissionCount, Parser, Sender
+from companion.mavlink import codec
+from companion.mavlink.codec import Heartbeat, MissionAck, MissionCount, Parser, Sender
 from companion.config import MavlinkConfig
-from companion.link import Connection, LinkError, LinkUrl, SerialTransport, parse_url
-from companion.model import MissionItem
-from companion.mission_protocol import DownloadTransfer, MissionError, MissionErrorReason, Peer, Timing, UploadTransfer
-from companion.vehicle_link import VehicleLink, load_signing_key, run_transfer
-from companion.vehicle_state import LinkEvent
+from companion.runtime.link import Connection, LinkError, LinkUrl, SerialTransport, parse_url
+from companion.core.model import MissionItem
+from companion.mavlink.mission_protocol import DownloadTransfer, MissionError, MissionErrorReason, Peer, Timing, UploadTransfer
+from companion.runtime.vehicle_link import VehicleLink, load_signing_key, run_transfer
+from companion.mavlink.vehicle_state import LinkEvent
 
 AP_HB = Heartbeat(type=1, autopilot=codec.MAV_AUTOPILOT_ARDUPILOTMEGA)
 

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from companion import codec
-from companion.codec import (
+from companion.mavlink import codec
+from companion.mavlink.codec import (
     CommandAck,
     CommandLong,
     MissionAck,
@@ -21,7 +21,7 @@ from companion.codec import (
     MissionRequestList,
     MissionSetCurrent,
 )
-from companion.mission_protocol import (
+from companion.mavlink.mission_protocol import (
     ClearTransfer,
     DownloadTransfer,
     Flavour,
@@ -33,8 +33,8 @@ from companion.mission_protocol import (
     UploadTransfer,
     validate_mission,
 )
-from companion.model import MissionItem
-from mp_fakes import OUR_COMP, OUR_SYS, TIMING, VEHICLE_SYS, ardupilot_mission, from_vehicle, peer, waypoints
+from companion.core.model import MissionItem
+from tests.fakes.autopilot import OUR_COMP, OUR_SYS, TIMING, VEHICLE_SYS, ardupilot_mission, from_vehicle, peer, waypoints
 
 R = MissionErrorReason
 
@@ -229,14 +229,16 @@ def test_zero_item_mission_is_refused_for_ardupilot_before_sending_anything():
     assert up.error.reason is R.INVALID_MISSION and "home" in up.error.detail
 
 
-def test_legacy_mission_request_is_answered_with_legacy_mission_item():
+def test_legacy_mission_request_is_answered_with_mission_item_int():
+    # ArduPilot (every request) and PX4 (the first) ask with the legacy MISSION_REQUEST but
+    # want MISSION_ITEM_INT back: a float32 MISSION_ITEM moves waypoints by up to ~0.7 m.
     items, up = upload3()
     up.start(0.0)
     for seq in range(3):
         out = only(up.receive(from_vehicle(MissionRequestLegacy, seq=seq), 0.1 * seq))
-        assert isinstance(out, MissionItemLegacy) and out.item == items[seq]
+        assert isinstance(out, MissionItemInt) and not isinstance(out, MissionItemLegacy) and out.item == items[seq]
     up.receive(ack(), 0.5)
-    assert up.result.legacy_seqs == {0, 1, 2}
+    assert up.result.legacy_seqs == frozenset() and up.result.legacy_requests == 3
 
 
 def test_messages_from_other_systems_components_or_for_others_are_ignored():
@@ -502,8 +504,8 @@ def test_error_message_is_one_line_with_reason_detail_and_code():
 
 def test_set_current_on_a_do_item_is_confirmed_by_the_next_nav_item():
     # ArduPilot executes a DO item made current at once and reports the next nav command.
-    from companion.mission_protocol import next_nav_seq
-    from companion.model import MAV_CMD_DO_CHANGE_SPEED, MissionItem
+    from companion.mavlink.mission_protocol import next_nav_seq
+    from companion.core.model import MAV_CMD_DO_CHANGE_SPEED, MissionItem
 
     items = [MissionItem(seq=0), MissionItem(seq=1), MissionItem(seq=2, command=MAV_CMD_DO_CHANGE_SPEED),
              MissionItem(seq=3), MissionItem(seq=4)]
@@ -515,3 +517,17 @@ def test_set_current_on_a_do_item_is_confirmed_by_the_next_nav_item():
     assert not sc.done
     sc.receive(current(3), 0.3)
     assert sc.result == 3
+
+
+def test_a_stale_request_of_an_earlier_transfer_before_the_first_request_is_ignored():
+    # A re-request from the previous (partial) write crossing our MISSION_COUNT in flight must
+    # not kill the new upload: the vehicle asks for item 0 once it has the count.
+    items, up = upload3()
+    up.start(0.0)
+    assert up.receive(from_vehicle(MissionRequestLegacy, seq=2), 0.05) == []
+    assert not up.done and "ignored request for item 2" in up.log[-1]
+    for seq in range(3):
+        out = only(up.receive(from_vehicle(MissionRequestLegacy, seq=seq), 0.1 + 0.1 * seq))
+        assert out.item == items[seq]
+    up.receive(ack(), 0.5)
+    assert up.result.count == 3

@@ -9,9 +9,9 @@ from dataclasses import replace
 
 import pytest
 
-from companion import codec
-from companion.codec import MissionItemInt
-from companion.mission_protocol import (
+from companion.mavlink import codec
+from companion.mavlink.codec import MissionItemInt
+from companion.mavlink.mission_protocol import (
     ClearTransfer,
     DownloadTransfer,
     Flavour,
@@ -23,7 +23,7 @@ from companion.mission_protocol import (
     UploadTransfer,
     compare_missions,
 )
-from mp_fakes import HOME, TIMING, FakeAutopilot, Pump, ardupilot_mission, peer, waypoints
+from tests.fakes.autopilot import HOME, TIMING, FakeAutopilot, Pump, ardupilot_mission, peer, waypoints
 
 R = MissionErrorReason
 
@@ -39,7 +39,8 @@ def test_upload_then_download_round_trip_with_fake_autopilot():
     assert same(new, v.mission)
     dl = DownloadTransfer(peer(), TIMING)
     Pump(v).run(dl)
-    assert dl.result.items[1:] == tuple(new[1:])
+    # ArduPilot reports frame 6 back as 3: the same mission by meaning, not field by field
+    assert [it.frame for it in dl.result.items[1:]] == [3] * 5 and same(new, dl.result.items)
 
 
 def test_upload_and_verify_happy_path_sets_current_and_verifies():
@@ -51,7 +52,8 @@ def test_upload_and_verify_happy_path_sets_current_and_verifies():
     res = t.result
     assert res.current_seq == 2 and v.current_seq == 2
     assert same(new, v.mission)
-    assert t.phases_log == ["upload", "set current", "verify"]
+    # verified before it is made current: an unverified mission never steers the vehicle
+    assert t.phases_log == ["upload", "verify", "set current"]
 
 
 def test_verify_detects_mismatch_and_restores_last_known_good():
@@ -63,7 +65,7 @@ def test_verify_detects_mismatch_and_restores_last_known_good():
     t = UploadAndVerify(new, peer(), TIMING, last_known_good=old)
     Pump(v).run(t)
     err = t.error
-    assert err.reason is R.VERIFY_MISMATCH and "item 2 differs" in err.detail
+    assert err.reason is R.VERIFY_MISMATCH and "item 2: alt_m sent 101.00, vehicle has 106.00" in err.detail
     assert err.restored is True
     assert same(old, v.mission)
     assert t.phases_log == ["upload", "verify", "restore upload", "restore verify"]

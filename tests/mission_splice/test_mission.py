@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from companion.geo import GeoOrigin, local_to_geodetic
-from companion.mission import (
-    MissionError,
+from companion.core.geo import GeoOrigin, local_to_geodetic
+from companion.core.splice import (
+    SpliceError,
     item_to_waypoint,
     mission_waypoints,
     operator_seq_after,
@@ -18,7 +18,7 @@ from companion.mission import (
     splice_avoidance,
     waypoint_to_item,
 )
-from companion.model import (
+from companion.core.model import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_RETURN_TO_LAUNCH,
     MAV_CMD_NAV_TAKEOFF,
@@ -90,17 +90,17 @@ def test_mission_waypoints_skip_home_do_items_and_zero_positions() -> None:
 
 def test_bad_missions_raise_named_errors() -> None:
     items = ardupilot_mission()
-    with pytest.raises(MissionError, match="seq is 5, expected 2"):
+    with pytest.raises(SpliceError, match="seq is 5, expected 2"):
         mission_waypoints([items[0], items[1], items[2].with_seq(5)], HOME)
-    with pytest.raises(MissionError, match="current_seq 9"):
+    with pytest.raises(SpliceError, match="current_seq 9"):
         route_context(items, 9, OWN, HOME)
-    with pytest.raises(MissionError, match="no items"):
+    with pytest.raises(SpliceError, match="no items"):
         route_context(items[:1], 0, OWN, HOME)
-    with pytest.raises(MissionError, match="flavour"):
+    with pytest.raises(SpliceError, match="flavour"):
         mission_waypoints(items, HOME, flavour="inav")  # type: ignore[arg-type]
-    with pytest.raises(MissionError, match="rejoin_index 7"):
+    with pytest.raises(SpliceError, match="rejoin_index 7"):
         splice_avoidance(items, 2, plan(SIDE, rejoin_index=7), HOME)
-    with pytest.raises(MissionError, match="no waypoints"):
+    with pytest.raises(SpliceError, match="no waypoints"):
         splice_avoidance(items, 2, plan([]), HOME)
 
 
@@ -164,7 +164,7 @@ def test_speed_manoeuvre_emits_do_change_speed_and_restores_speed() -> None:
     assert sp.items[4].param2 == 20.0
     assert sp.current_seq == 2  # the speed change is made current: it runs before the waypoint
     assert sp.avoidance_seqs == (3,) and sp.restore_speed_mps == 20.0
-    with pytest.raises(MissionError, match="cruise_speed_mps"):
+    with pytest.raises(SpliceError, match="cruise_speed_mps"):
         splice_avoidance(items, 2, plan(slow, kind=Manoeuvre.SLOWER), HOME)
 
 

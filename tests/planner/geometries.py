@@ -1,4 +1,4 @@
-"""Closed-loop encounter geometries (scenario dicts, DESIGN.md section 5 format).
+"""Closed-loop encounter geometries (scenario dicts, docs/interfaces.md format).
 
 The ownship flies north from (0, 0) to (4000, 0) at 100 m, 20 m/s; RS = 150 m (the default
 config). Each builder returns a scenario dict for ``sim_vehicle.scenario.scenario_from_dict``.

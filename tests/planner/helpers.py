@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.model import OwnState, Waypoint
+from companion.core.model import OwnState, Waypoint
 from companion.planner import RouteContext
-from companion.tracking import TrackSet
+from companion.core.tracking import TrackSet
 
 
 def tracks(pos_alt, vel_neu=None, *, t_s=0.0, ids=None, sigma_m=0.0, radar=False) -> TrackSet:

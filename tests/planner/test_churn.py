@@ -1,6 +1,6 @@
 """The optimal planner is calm: few mission uploads, no side reversals against one threat.
 
-Closed loop in fast time (``companion.fastsim``). Pass sides are recomputed here independently
+Closed loop in fast time (``companion.sim.fastsim``). Pass sides are recomputed here independently
 of ``companion.planner.sides``: each committed plan is flown as straight legs (own position ->
 plan waypoints -> route from the rejoin index) at its speeds, against the scenario's true
 straight-line traffic, and the side is the sign of the horizontal miss across the relative
@@ -18,8 +18,8 @@ import yaml
 from geometries import base, mover
 
 from companion.config import CompanionConfig
-from companion.fastsim import effective_config, run_scenario
-from companion.model import Manoeuvre
+from companion.sim.fastsim import effective_config, run_scenario
+from companion.core.model import Manoeuvre
 from companion.planner.optimal import OptimalPlanner
 from sim_vehicle.scenario import load_scenario, scenario_from_dict
 

@@ -1,4 +1,4 @@
-"""Closed-loop geometry tests in fast time (companion.fastsim): sim dynamics + tracking + planner.
+"""Closed-loop geometry tests in fast time (companion.sim.fastsim): sim dynamics + tracking + planner.
 
 ``optimal`` must keep the TRUE minimum separation (sim ground truth) >= RS, complete the
 mission and stay within DEVIATION_BOUND_M of the nominal route. ``seed`` is flown on the same
@@ -12,7 +12,7 @@ import pytest
 from geometries import GEOMETRIES
 
 from companion.config import CompanionConfig
-from companion.fastsim import run_scenario
+from companion.sim.fastsim import run_scenario
 from sim_vehicle.scenario import scenario_from_dict
 
 RS = CompanionConfig().safety.radius_m

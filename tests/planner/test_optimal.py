@@ -7,8 +7,8 @@ import pytest
 from helpers import north_route, own, tracks
 
 from companion.config import CompanionConfig
-from companion.detection import SafetyVolume
-from companion.model import Manoeuvre, ThreatLevel
+from companion.core.detection import SafetyVolume
+from companion.core.model import Manoeuvre, ThreatLevel
 from companion.planner import NullPlanner, make_planner
 from companion.planner.clearance import check
 from companion.planner.common import path_vertices, segments_for

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.manoeuvre import Limits, Rule, choose_manoeuvre, encounter
-from companion.model import Manoeuvre
+from companion.core.manoeuvre import Limits, Rule, choose_manoeuvre, encounter
+from companion.core.model import Manoeuvre
 
 OWN_P = np.array([0.0, 0.0, -100.0])
 OWN_V = np.array([20.0, 0.0, 0.0])  # north at 20 m/s, 100 m altitude

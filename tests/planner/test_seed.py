@@ -8,7 +8,7 @@ import pytest
 from helpers import north_route, own, tracks
 
 from companion.config import CompanionConfig, config_from_dict
-from companion.model import Manoeuvre, ThreatLevel
+from companion.core.model import Manoeuvre, ThreatLevel
 from companion.planner import make_planner
 from companion.planner.trajectory import curve_time_s, rate_of_turn_rad_s, sidestep, turn_radius_m
 

@@ -13,13 +13,13 @@ from typing import Any
 import pytest
 import yaml
 
-from companion.codec import AdsbVehicle, ObstacleDistance3d
+from companion.mavlink.codec import AdsbVehicle, ObstacleDistance3d
 from companion.config import ConfigError, CompanionConfig, TrackingConfig, config_to_dict, load_config
-from companion.geo import GeoOrigin
-from companion.tracking import TWIN_BIT, Tracker
-from companion.traffic_reports import Refused, adsb_to_report, radar_to_report
-from fake_vehicle import FakeVehicle, adsb_at
-from service_harness import service_config, start_service
+from companion.core.geo import GeoOrigin
+from companion.core.tracking import TWIN_BIT, Tracker
+from companion.mavlink.traffic_reports import Refused, adsb_to_report, radar_to_report
+from tests.fakes.vehicle import FakeVehicle, adsb_at
+from tests.fakes.service import service_config, start_service
 
 HOME = GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0)
 OWN_ICAO = 0xC0FFEE
@@ -198,8 +198,8 @@ def test_fuzzed_scenario_files_give_one_line_errors_naming_the_key(tmp_path: Pat
 
 
 def test_scalar_conversion_matches_geo() -> None:
-    from companion.geo import geodetic_to_local
-    from companion.traffic_reports import local_from_geodetic
+    from companion.core.geo import geodetic_to_local
+    from companion.mavlink.traffic_reports import local_from_geodetic
 
     rng = random.Random(3)
     for _ in range(200):

@@ -8,10 +8,10 @@ import asyncio
 import socket
 import time
 
-from companion.bus import Bus
-from companion.codec import Heartbeat, Parser, Sender
-from companion.link import Connection
-from fuzz import MUTATIONS, Fuzzer
+from companion.runtime.bus import Bus
+from companion.mavlink.codec import Heartbeat, Parser, Sender
+from companion.runtime.link import Connection
+from tests.fakes.fuzz import MUTATIONS, Fuzzer
 
 N_CODEC = 100_000
 N_LINK = 20_000
@@ -85,7 +85,7 @@ def test_codec_stream_with_signing_key_decodes_all_signed_traffic() -> None:
 
 
 def test_link_decodes_all_valid_traffic_among_mutated_datagrams_over_udp() -> None:
-    """The same over a real loopback socket into ``companion.link.Connection`` (udpin, port 0),
+    """The same over a real loopback socket into ``companion.runtime.link.Connection`` (udpin, port 0),
     with MAVLink 1 and 2 valid packets interleaved with the garbage from the same peer."""
 
     async def go() -> None:

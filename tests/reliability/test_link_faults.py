@@ -7,11 +7,11 @@ from __future__ import annotations
 import asyncio
 from pathlib import Path
 
-from companion.codec import CommandLong, Statustext
-from companion.mission_protocol import Flavour, compare_missions
-from fake_vehicle import DEFAULT_MISSION, FakeVehicle, head_on
-from fuzz import Fuzzer
-from service_harness import download_clean, service_config, start_service
+from companion.mavlink.codec import CommandLong, Statustext
+from companion.mavlink.mission_protocol import Flavour, compare_missions
+from tests.fakes.vehicle import DEFAULT_MISSION, FakeVehicle, head_on
+from tests.fakes.fuzz import Fuzzer
+from tests.fakes.service import download_clean, service_config, start_service
 
 SPEEDUP = 5.0
 

@@ -14,7 +14,8 @@ def test_flood_of_tracks_and_telemetry_keeps_the_cycle_in_its_period_and_ages_ou
     assert res["cycles"] >= 6  # kept deciding at ~2 Hz through the flood
     assert res["cycle_p99_s"] < res["period_s"] and res["late_p99_s"] < res["period_s"]
     assert res["tracks_left"] == 0  # stale tracks evicted once the flood stopped
-    assert res["bus_drops"] == 0 and res["peak_rss_mib"] < 400
+    assert res["bus_drops"] == 0
+    assert res["rss_growth_mib"] < 64  # 2,000 tracks cost about 1 MiB here
 
 
 def test_fast_time_soak_has_no_growth_in_memory_or_cycle_time() -> None:

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from companion.codec import Statustext
-from companion.mission_protocol import Flavour, compare_missions
-from fake_vehicle import DEFAULT_MISSION, FakeVehicle, head_on
-from service_harness import download_clean, service_config, start_service
+from companion.mavlink.codec import Statustext
+from companion.mavlink.mission_protocol import Flavour, compare_missions
+from tests.fakes.vehicle import DEFAULT_MISSION, FakeVehicle, head_on
+from tests.fakes.service import download_clean, service_config, start_service
 
 SPEEDUP = 8.0
 
@@ -73,13 +73,14 @@ def test_vehicle_that_stops_answering_never_keeps_a_partial_mission(tmp_path: Pa
         try:
             v.silent_after_items = items_before_silence
             await run.wait_for(lambda: run.service.counters.uploads_failed >= 1, 30.0, "a failed upload")
-            if items_before_silence:
+            if items_before_silence and not v.ap.partial_writes:
+                # A plain MISSION_COUNT upload truncated the store at once (partial writes,
+                # where the vehicle supports them, never truncate).
                 assert len(v.ap.mission) <= items_before_silence + 1  # truncated by the half upload
             assert run.service.counters.uploads_ok == 0
             v.mission_mode = "normal"  # it answers again: the service must repair what it left
             await run.wait_for(lambda: run.service.counters.uploads_ok >= 1, 30.0, "a repairing upload")
-            await run.wait_for(lambda: not run.service._transfer_running and run.service._pending is None,
-                               20.0, "transfers to settle")
+            await run.wait_for(lambda: run.service.supervisor.settled, 20.0, "transfers to settle")
             assert holds(run, await download_clean(v.port)) in ("operator", "avoidance")
         finally:
             assert await run.stop() == 0

@@ -6,12 +6,12 @@ import asyncio
 import ipaddress
 from pathlib import Path
 
-from companion.codec import GlobalPositionInt, Heartbeat, Parser, Sender
+from companion.mavlink.codec import GlobalPositionInt, Heartbeat, Parser, Sender
 from companion.config import MavlinkConfig
-from companion.link import parse_url
-from companion.service import CompanionService
-from fake_vehicle import FakeVehicle, adsb_at, head_on
-from service_harness import service_config, start_service
+from companion.runtime.link import parse_url
+from companion.runtime.service import CompanionService
+from tests.fakes.vehicle import FakeVehicle, adsb_at, head_on
+from tests.fakes.service import service_config, start_service
 
 KEY = bytes(range(1, 33))
 GENUINE, FORGED = 0xA1B2C3, 0xBAD001

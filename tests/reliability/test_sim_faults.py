@@ -14,13 +14,11 @@ import textwrap
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from companion.mission_protocol import Flavour, compare_missions  # noqa: E402
-from companion.state_file import read_state  # noqa: E402
-from integration.harness import start_sim  # noqa: E402
-from relay import Relay  # noqa: E402
-from service_harness import download_clean  # noqa: E402
+from companion.mavlink.mission_protocol import Flavour, compare_missions
+from companion.runtime.state_file import read_state
+from tests.fakes.sim_process import start_sim
+from tests.fakes.relay import Relay
+from tests.fakes.service import download_clean
 
 #: Kill/restart cycles in the kill loop (the issue asks for >= 20: RELIABILITY_KILL_RUNS=20).
 KILL_RUNS = int(os.environ.get("RELIABILITY_KILL_RUNS", "3"))
@@ -76,7 +74,10 @@ def test_thirty_percent_loss_both_ways_with_garbage_ends_complete(tmp_path: Path
         run.wait_event("operator_mission", timeout_s=30)
         relay.both(loss=0.3, delay_s=(0.0, 0.05), inject=0.05)
         run.wait_event("manoeuvre", timeout_s=60)
-        deadline = time.monotonic() + 60
+        # Each step of a transfer succeeds with p = 0.7 * 0.7 here and a lost one waits the
+        # 1.5 s step timeout: a 6-item upload-and-verify takes 31 s median, 81 s p99, 89 s max
+        # over 300 seeded runs (tests/fakes/autopilot.Pump). 60 s failed once on CI.
+        deadline = time.monotonic() + 180
         while time.monotonic() < deadline and not any(e["type"] in ("upload", "error") for e in run.events()):
             time.sleep(0.1)
         kinds = [e["type"] for e in run.events()]

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from companion.config import TrackingConfig
-from companion.model import OwnState, TrafficReport
-from companion.tracking import TWIN_BIT, Tracker, base_track_id, is_shadow_id
+from companion.core.model import OwnState, TrafficReport
+from companion.core.tracking import TWIN_BIT, Tracker, base_track_id, is_shadow_id
 
 CFG = TrackingConfig()
 ICAO = 0xA1B2C3

@@ -9,8 +9,8 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from companion.geo import geodetic_to_local, local_to_geodetic
-from sim_vehicle.mission_store import scenario_mission_items
+from companion.core.geo import geodetic_to_local, local_to_geodetic
+from sim_vehicle.mission_store import scenario_mission_items, stored_form
 from sim_vehicle.scenario import load_scenario
 from sv_helpers import SCENARIOS, SimProcess, client, recv
 
@@ -94,6 +94,19 @@ def test_telemetry_rates_positions_traffic_and_commands(head_on):
     assert recv(m, "COMMAND_ACK", cond=lambda a: a.command == 400).result == mav.MAV_RESULT_FAILED
 
 
+def _flush(m):
+    """Drop the datagrams queued on a pymavlink UDP client without parsing them."""
+    sock = m.port
+    sock.setblocking(False)
+    try:
+        while True:
+            sock.recv(65535)
+    except (BlockingIOError, OSError):
+        pass
+    finally:
+        sock.setblocking(True)
+
+
 def _download(m):
     m.mav.mission_request_list_send(1, 1, 0)
     count = recv(m, "MISSION_COUNT").count
@@ -116,11 +129,12 @@ def test_mission_download_equals_scenario_and_an_uploaded_mission_is_flown(head_
     got = _download(m)
     want = scenario_mission_items(HEAD_ON, "ardupilot")
     assert [(g.seq, g.command, g.frame, g.x, g.y, g.z) for g in got] == [
-        (w.seq, w.command, w.frame, round(w.lat_deg * 1e7), round(w.lon_deg * 1e7), w.alt_m) for w in want]
+        (w.seq, w.command, w.frame, round(w.lat_deg * 1e7), round(w.lon_deg * 1e7), w.alt_m)
+        for w in (stored_form(x, "ardupilot") for x in want)]
     new = [_wp(0, 0, 0, 0, frame=0), _wp(1, 0, 0), _wp(2, 600, 1500), _wp(3, 600, 3000)]
     m.mav.mission_count_send(1, 1, len(new), 0)
     for it in new:
-        req = recv(m, "MISSION_REQUEST_INT")
+        req = recv(m, "MISSION_REQUEST")
         assert req.seq == it["seq"]
         m.mav.mission_item_int_send(1, 1, **it)
     assert recv(m, "MISSION_ACK").type == mav.MAV_MISSION_ACCEPTED
@@ -135,30 +149,46 @@ def test_mission_download_equals_scenario_and_an_uploaded_mission_is_flown(head_
     assert [(g.x, g.y) for g in _download(m)[1:]] == [(w["x"], w["y"]) for w in new[1:]]
 
 
-def test_rejected_uploads_get_the_right_acks_and_a_stalled_peer_leaves_a_coherent_mission(head_on):
+@pytest.fixture()
+def head_on_slow():
+    """head_on at 2x: the stalled-upload test waits out ArduPilot's 8 s upload timeout (wall
+    time), which at 10x would fly the whole scenario and end the process."""
+    sim = SimProcess(SCENARIOS / "head_on.yaml", speedup=2)
+    yield sim
+    sim.stop()
+
+
+def test_rejected_uploads_get_the_right_acks_and_a_stalled_peer_leaves_a_coherent_mission(head_on_slow):
+    head_on = head_on_slow
     a = client(head_on.port, 255, 190)
     b = client(head_on.port, 254, 190)
     before = _download(a)
     # Unsupported command (NAV_LAND) at item 1.
     a.mav.mission_count_send(1, 1, 2, 0)
-    recv(a, "MISSION_REQUEST_INT", cond=lambda r: r.seq == 0)
+    recv(a, "MISSION_REQUEST", cond=lambda r: r.seq == 0)
     a.mav.mission_item_int_send(1, 1, **_wp(0, 0, 0, 0, frame=0))
-    recv(a, "MISSION_REQUEST_INT", cond=lambda r: r.seq == 1)
+    recv(a, "MISSION_REQUEST", cond=lambda r: r.seq == 1)
     a.mav.mission_item_int_send(1, 1, **_wp(1, 100, 0, command=mav.MAV_CMD_NAV_LAND))
     assert recv(a, "MISSION_ACK").type == mav.MAV_MISSION_UNSUPPORTED
     # A starts a 4-item upload and stops after item 2; B is denied meanwhile.
     a.mav.mission_count_send(1, 1, 4, 0)
     for seq in range(3):
-        recv(a, "MISSION_REQUEST_INT", cond=lambda r, s=seq: r.seq == s)
+        recv(a, "MISSION_REQUEST", cond=lambda r, s=seq: r.seq == s)
         a.mav.mission_item_int_send(1, 1, **_wp(seq, 900, 900))
-    recv(a, "MISSION_REQUEST_INT", cond=lambda r: r.seq == 3)
+    recv(a, "MISSION_REQUEST", cond=lambda r: r.seq == 3)
     b.mav.mission_count_send(1, 1, 2, 0)
     assert recv(b, "MISSION_ACK").type == mav.MAV_MISSION_DENIED
     # Out-of-sequence item from A.
     a.mav.mission_item_int_send(1, 1, **_wp(5, 900, 900))
     assert recv(a, "MISSION_ACK").type == mav.MAV_MISSION_INVALID_SEQUENCE
-    # A goes silent: the stored mission (ArduPilot, non-atomic) is new items 1-2 then the old
-    # item 3... which here does not exist, so it is exactly home + the two written items.
+    # While A's upload is open ArduPilot refuses downloads too.
+    b.mav.mission_request_list_send(1, 1, 0)
+    assert recv(b, "MISSION_ACK").type == mav.MAV_MISSION_DENIED
+    # A goes silent: cancelled after 8 s. The stored mission (ArduPilot, non-atomic) is new
+    # items 1-2 then the old item 3... which here does not exist, so it is exactly home + the
+    # two written items.
+    assert recv(a, "MISSION_ACK", timeout=30).type == mav.MAV_MISSION_OPERATION_CANCELLED
+    _flush(b)  # seconds of unread telemetry would take a loaded machine longer to parse than recv waits
     items = _download(b)
     assert [i.seq for i in items] == list(range(len(items))) and items[0].z == 488.0
     assert [(i.x, i.y) for i in items[1:3]] == [(_wp(1, 900, 900)["x"], _wp(1, 900, 900)["y"])] * 2
@@ -180,7 +210,7 @@ def test_run_to_completion_at_speedup_20_writes_summary_and_truth(tmp_path):
     rc, out, err = sim.wait(timeout=30)
     assert rc == 0, err
     assert "falling behind" not in err
-    lag = float(out.strip().rsplit("max_lag_s=", 1)[1])
+    lag = float(out.strip().rsplit("max_lag_s=", 1)[1].split(",")[0])
     assert lag < 0.25
     s = json.loads(summary.read_text())
     assert s["completed"] is True and s["scenario"] == "head_on"
@@ -236,3 +266,21 @@ def test_cli_errors_are_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "sim_vehicle", "--scenario", str(bad), "--mavlink", "tcp:x:1"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "expected udpin:HOST:PORT" in r.stderr
+
+
+def test_hold_until_heartbeat_keeps_the_clock_at_zero_until_that_component_says_hello():
+    """--hold-until-heartbeat 196: a ground station (component 190) finds the vehicle and can
+    download its mission, but nothing flies until the companion's component says HEARTBEAT."""
+    sim = SimProcess(SCENARIOS / "head_on.yaml", "--hold-until-heartbeat", "196", speedup=20)
+    try:
+        gcs = client(sim.port)
+        recv(gcs, "HEARTBEAT", timeout=5, cond=lambda h: h.get_srcComponent() == 1)
+        assert len(_download(gcs)) == len(scenario_mission_items(HEAD_ON, "ardupilot"))
+        held = _collect(gcs, 1.5)  # 30 s of sim time at 20x, had it been flying
+        assert not [m for m in held if m.get_type() in ("GLOBAL_POSITION_INT", "ADSB_VEHICLE")]
+        comp = client(sim.port, source_system=1, source_component=196)
+        first = recv(gcs, "GLOBAL_POSITION_INT", timeout=5)
+        assert first.time_boot_ms < 2000  # the flight starts at t = 0 when the companion is up
+        recv(comp, "GLOBAL_POSITION_INT", timeout=5)
+    finally:
+        sim.stop()

@@ -8,8 +8,8 @@ import time
 
 import pytest
 
-from companion.geo import geodetic_to_local, local_to_geodetic
-from sim_vehicle.mission_store import scenario_mission_items
+from companion.core.geo import geodetic_to_local, local_to_geodetic
+from sim_vehicle.mission_store import scenario_mission_items, stored_form
 from sim_vehicle.scenario import load_scenario
 from sv_helpers import SCENARIOS, SimProcess
 
@@ -36,7 +36,8 @@ def test_mavsdk_mission_raw_and_transponder(tmp_path):
         got = mr.download_mission()
         want = scenario_mission_items(sc, "ardupilot")
         assert [(g.seq, g.command, g.frame, g.x, g.y, g.z) for g in got] == [
-            (w.seq, w.command, w.frame, round(w.lat_deg * 1e7), round(w.lon_deg * 1e7), w.alt_m) for w in want]
+            (w.seq, w.command, w.frame, round(w.lat_deg * 1e7), round(w.lon_deg * 1e7), w.alt_m)
+        for w in (stored_form(x, "ardupilot") for x in want)]
 
         seen: dict[int, object] = {}
         tr = Transponder(system)

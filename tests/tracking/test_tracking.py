@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.config import TrackingConfig
-from companion.model import OwnState, TrafficReport
-from companion.tracking import JUMP_REINIT_COUNT, TrackSet, Tracker
+from companion.core.model import OwnState, TrafficReport
+from companion.core.tracking import JUMP_REINIT_COUNT, TrackSet, Tracker
 
 CFG = TrackingConfig()
 
@@ -187,7 +187,29 @@ def test_old_and_duplicate_reports_rejected() -> None:
     assert tr.update(adsb(2.0, n=1000.0), now=2.0)
     assert not tr.update(adsb(2.0, n=1000.0), now=2.1)
     assert not tr.update(adsb(1.0, n=1040.0), now=2.2)
-    assert tr.counters["rejected_old"] == 2
+    assert tr.counters["duplicate_reports"] == 1 and tr.counters["rejected_old"] == 1
+
+
+def test_one_adsb_report_heard_twice_is_one_track_and_no_velocity_suspicion() -> None:
+    # PX4 on the onboard link: the injected original, then PX4's re-emission a few ms later
+    # (stamped on arrival) at the same position. One track, no fake velocity, not suspect.
+    tr = Tracker(CFG)
+    for k in range(6):
+        t = 1.0 * k
+        assert tr.update(adsb(t, n=3000.0 - 40.0 * t, vn=-40.0), now=t)
+        assert not tr.update(adsb(t + 0.004, n=3000.0 - 40.0 * t, vn=-40.0), now=t + 0.004)
+    assert len(tr) == 1
+    assert tr.counters["duplicate_reports"] == 6 and tr.counters["suspect"] == 0
+    assert tr.counters["rejected_jump"] == 0 and tr.counters["rejected_old"] == 0
+    ts = tr.predict(5.5)
+    assert abs(ts.pos_ned[0, 0] - (3000.0 - 40.0 * 5.5)) < 1.0
+
+
+def test_a_report_moved_by_more_than_the_duplicate_distance_is_news() -> None:
+    tr = Tracker(CFG)
+    assert tr.update(adsb(0.0, n=1000.0, vn=-40.0), now=0.0)
+    assert tr.update(adsb(0.4, n=1000.0 - 40.0 * 0.4, vn=-40.0), now=0.4)  # 16 m on: real motion
+    assert tr.counters["duplicate_reports"] == 0
 
 
 def test_jump_inconsistent_with_velocity_rejected_then_reinitialised_as_suspect() -> None:
@@ -303,4 +325,6 @@ def test_table_stays_consistent_under_arbitrary_reports(reports: list[TrafficRep
         assert np.all(ts.age_s <= cfg.drop_after_s)
     c = tr.counters
     rejected = sum(v for k, v in c.items() if k.startswith("rejected_")) + c["own_echo"]
-    assert c["accepted"] + rejected == len(reports)
+    # Every report is accounted for exactly once: taken, refused with a reason, or recognised as
+    # the same report heard twice (PX4's forwarded copy and its re-emission).
+    assert c["accepted"] + rejected + c["duplicate_reports"] == len(reports)

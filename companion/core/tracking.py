@@ -1,0 +1,677 @@
+"""Traffic tracking: ADS-B and radar reports -> dead-reckoned tracks with uncertainty.
+
+Pure core: every call takes ``now`` (seconds, the caller's clock); no I/O, no wall clock.
+
+Model (one track per ``(sensor, id)``: ADS-B tracks are keyed by ICAO address, radar tracks by
+obstacle id, and the two key spaces are kept apart so an ICAO and an obstacle id that happen to
+be equal never merge):
+
+- Position is stored at the time of its last accepted report, ``t_ref``; :meth:`Tracker.predict`
+  dead-reckons every track to ``now`` with constant velocity (the paper: "in the absence of radar
+  data predict the future position"), vectorised over ``(n, 3)`` arrays.
+- Velocity comes from the report when ``velocity_valid`` (ADS-B), otherwise it is **estimated
+  with an alpha-beta filter** over successive positions: initialised by the two-point difference
+  at the second report, then ``x <- x_p + alpha r``, ``v <- v + (beta / dt) r`` with the residual
+  ``r = z - x_p`` and the Benedict-Bordner gain ``beta = alpha^2 / (2 - alpha)``
+  (``tracking.radar_alpha``). Constant-velocity targets are tracked without lag.
+- Uncertainty (1-sigma, metres) at ``now``: ``sigma = sigma_ref + coast_sigma_growth_mps * age``
+  where ``age = now - t_ref``; ``sigma_ref = position_sigma_m`` (doubled while a position-only
+  track has no velocity estimate yet). Declared/observed stationary tracks do not grow.
+  A track is ``stale`` (coasting) once ``age > stale_after_s`` and dropped once
+  ``age > drop_after_s``.
+- Own echo: ADS-B reports with our ICAO (``tracking.own_icao``), or ADS-B reports co-located
+  (``own_echo_distance_m``) and co-moving (``own_echo_speed_mps``) with the ownship, are ignored.
+- Plausibility (each counted in :attr:`Tracker.counters`): non-finite numbers (``rejected_nan``);
+  horizontal range from home above ``max_range_m`` or ``|alt| > max_abs_alt_m``
+  (``rejected_range``); reported or first-estimated speed above ``max_speed_mps``
+  (``rejected_speed``, also a second radar fix implying more than that); a position farther from the dead-reckoned track than
+  ``jump_gate_m + 0.5 max_accel_mps2 dt^2 + 3 sigma`` (``rejected_jump``); reports older than the
+  track (``rejected_old``) or more than ``future_tolerance_s`` ahead of ``now``
+  (``rejected_time``). After ``jump_reinit_count`` consecutive jump rejections the track is
+  re-initialised from the new report and flagged ``suspect`` (a spoof-like or re-used address:
+  the planner still sees it, so a real aircraft is never silently lost).
+- ``suspect`` (sticky for the life of the track), each with a reason (:data:`SUSPECT_REASONS`)
+  queued as a :class:`SuspectEvent` for the caller's alerts (:meth:`Tracker.drain_suspect_events`):
+
+  * ``teleport``: an ADS-B position outside the jump gate of its track. The report is not folded
+    into the track (the track keeps following the positions consistent with it) but it is not
+    thrown away either: it starts (or updates) a **shadow track** under the id
+    ``icao | TWIN_BIT`` at the disagreeing position, flagged suspect, which the planner avoids
+    like any other track. A real aircraft whose address a spoofer re-uses elsewhere is never
+    lost, whichever of the two was heard first. After ``jump_reinit_count`` consecutive
+    jumps the track itself is re-initialised at the new position and the shadow is merged away.
+  * ``duplicate``: the track and its shadow both keep receiving consistent reports: one address
+    in two places at once.
+  * ``velocity``: an ADS-B report's velocity disagrees with its own position change by more
+    than ``velocity_check_mps + 4.3 sigma / dt`` (position noise on two fixes, ~3 sigma).
+  * ``popup``: a new ADS-B track that appears inside the safety volume (set with
+    :meth:`Tracker.set_popup_volume`; off until then) although the tracker has been listening
+    for at least ``drop_after_s`` (so any aircraft that close should have been heard
+    approaching). Radar pop-ups are normal (short sensor range) and are not flagged.
+
+  Suspect tracks are *not* removed from the picture: a false avoidance is cheaper than a
+  collision. The policy (alert, do not ignore) is the caller's to announce.
+- Duplicates: an ADS-B report for the same address within ``duplicate_window_s`` of the track's
+  last report and within ``duplicate_distance_m`` of that report's position is one report heard twice (PX4 forwards injected ADS-B and re-emits it as
+  its own): not folded in (``update`` returns False) and counted as ``duplicate_reports``,
+  not as a rejection.
+- Memory is bounded by ``max_tracks``: a new track beyond it evicts the track with the oldest
+  report (``evicted``).
+
+Storage is a set of preallocated arrays with a dense prefix ``[0, n)`` of live rows and a dict
+``(is_radar, id) -> row``; removal swaps the last row in. ``predict`` has no per-track Python loop.
+``update`` works on a Python copy of each row's numbers (write-behind: the changed rows reach the
+arrays in one write when ``predict`` next runs), since numpy row access would cost more than the
+rest of a report's fold; ``update_many`` folds a burst (tests/tracking/test_update_many.py checks
+both against the sequential results and the arrays against the rows).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from companion.config import TrackingConfig
+from companion.core.model import OwnState, TrafficReport
+
+#: Defaults of ``tracking.future_tolerance_s`` and ``tracking.jump_reinit_count`` (the tracker
+#: reads the config; these names stay for callers that document or test against the defaults).
+FUTURE_TOLERANCE_S = 1.0
+JUMP_REINIT_COUNT = 3
+#: Updates needed before a slow track counts as an observed stationary obstacle.
+STATIONARY_MIN_UPDATES = 3
+
+#: Added to an ICAO address to key the shadow track of a disagreeing position (above the
+#: 24-bit ICAO space and above anything a uint32 ``icao_address`` can carry).
+TWIN_BIT = 1 << 40
+#: Why a track is suspect (spoof-like); see the module docstring.
+SUSPECT_REASONS = ("teleport", "duplicate", "velocity", "popup")
+#: Suspect events kept until drained (oldest dropped first): memory stays bounded under a flood.
+MAX_SUSPECT_EVENTS = 256
+#: A new row's placeholder values until _init_row fills it (never read).
+_NO_FLOATS: list[float] = [0.0] * 9
+_NO_INTS: list[int] = [0, 0, 0]
+_isfinite = math.isfinite
+
+COUNTER_NAMES = (
+    "accepted",
+    "created",
+    "rejected_nan",
+    "rejected_range",
+    "rejected_speed",
+    "rejected_jump",
+    "rejected_old",
+    "rejected_time",
+    "duplicate_reports",
+    "own_echo",
+    "reinitialised",
+    "suspect",
+    "dropped",
+    "evicted",
+    "shadow_tracks",
+    "shadow_updates",
+    "suspect_teleport",
+    "suspect_duplicate",
+    "suspect_velocity",
+    "suspect_popup",
+)
+
+
+def base_track_id(track_id: int) -> int:
+    """The reported id of a track id from a :class:`TrackSet` (shadow tracks carry TWIN_BIT)."""
+    return int(track_id) & (TWIN_BIT - 1)
+
+
+def is_shadow_id(track_id: int) -> bool:
+    return bool(int(track_id) & TWIN_BIT)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SuspectEvent:
+    """A track became suspect at ``t_s`` (report time). ``track_id`` is the reported id (ICAO),
+    ``row_id`` the id under which the planner sees it (``track_id | TWIN_BIT`` for a shadow);
+    position in the local frame, metres (altitude up)."""
+
+    t_s: float
+    track_id: int
+    row_id: int
+    is_radar: bool
+    reason: str
+    north_m: float
+    east_m: float
+    alt_m: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrackSet:
+    """All live tracks predicted to ``t_s``. Every array has length ``n`` along axis 0.
+
+    ``pos_ned`` (n, 3) metres in the local NED frame (down = -altitude), dead-reckoned to ``t_s``;
+    ``vel_ned`` (n, 3) m/s; ``sigma_m`` (n,) 1-sigma position uncertainty at ``t_s``;
+    ``age_s`` (n,) seconds since the last accepted report. The arrays are copies: the caller
+    may keep them.
+    """
+
+    t_s: float
+    ids: NDArray[np.int64]
+    is_radar: NDArray[np.bool_]
+    pos_ned: NDArray[np.float64]
+    vel_ned: NDArray[np.float64]
+    sigma_m: NDArray[np.float64]
+    stale: NDArray[np.bool_]
+    stationary: NDArray[np.bool_]
+    suspect: NDArray[np.bool_]
+    age_s: NDArray[np.float64]
+
+    @staticmethod
+    def empty(t_s: float) -> "TrackSet":
+        return TrackSet(
+            t_s=t_s,
+            ids=np.zeros(0, dtype=np.int64),
+            is_radar=np.zeros(0, dtype=bool),
+            pos_ned=np.zeros((0, 3)),
+            vel_ned=np.zeros((0, 3)),
+            sigma_m=np.zeros(0),
+            stale=np.zeros(0, dtype=bool),
+            stationary=np.zeros(0, dtype=bool),
+            suspect=np.zeros(0, dtype=bool),
+            age_s=np.zeros(0),
+        )
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+    def index_of(self, track_id: int, *, is_radar: bool | None = None) -> int | None:
+        """Row of ``track_id`` (optionally of one sensor kind), or None."""
+        mask = self.ids == track_id
+        if is_radar is not None:
+            mask &= self.is_radar == is_radar
+        rows = np.flatnonzero(mask)
+        return int(rows[0]) if rows.size else None
+
+
+class Tracker:
+    """Stateful but pure track table. See the module docstring for the model."""
+
+    def __init__(self, cfg: TrackingConfig) -> None:
+        self.cfg = cfg
+        self.counters: dict[str, int] = {name: 0 for name in COUNTER_NAMES}
+        self._beta = cfg.radar_alpha**2 / (2.0 - cfg.radar_alpha)
+        self._n = 0
+        self._rows: dict[tuple[bool, int], int] = {}
+        # The rows' floats and ints as Python lists (the truth for update(); see "storage").
+        self._fr: list[list[float]] = []
+        self._ir: list[list[int]] = []
+        self._sr: list[bool] = []  # stationary, mirrored (the array is written at once)
+        self._dirty: set[int] = set()  # rows whose _f/_i array rows lag _fr/_ir
+        self._alloc(min(64, cfg.max_tracks))
+        self._shadow_born: dict[int, float] = {}  # shadow id -> report time it was created
+        self._duplicate_flagged: set[int] = set()  # shadow ids already reported as duplicates
+        self._listening_since: float | None = None  # first report time since the last reset
+        self._popup: tuple[float, float, bool] | None = None  # (radius, half height, sphere)
+        self.suspect_events: deque[SuspectEvent] = deque(maxlen=MAX_SUSPECT_EVENTS)
+
+    # ---------------------------------------------------------------- storage
+    # One float matrix per track row with named column views for the vectorised predict():
+    _POS, _VEL, _T, _SIG, _GROW = slice(0, 3), slice(3, 6), 6, 7, 8
+    # One int matrix: velocity known (0/1), accepted updates, consecutive jump rejections.
+    _KNOWN, _UPD, _JUMPS = 0, 1, 2
+    # Write-behind: update() reads and writes a row's floats and ints as Python lists (_fr,
+    # _ir), since one numpy row read or write costs about a microsecond, most of a report's
+    # budget in an ADS-B flood; the rows it changed are copied into _f/_i (one fancy-index
+    # write) by _sync() before anything reads the arrays (predict, growth). The ids, sensor,
+    # stationary and suspect arrays are written at once (rarely: new rows, state changes).
+
+    def _alloc(self, cap: int) -> None:
+        f = np.zeros((cap, 9), dtype=np.float64)
+        i = np.zeros((cap, 3), dtype=np.int64)
+        ids = np.zeros(cap, dtype=np.int64)
+        radar = np.zeros(cap, dtype=bool)
+        stationary = np.zeros(cap, dtype=bool)
+        suspect = np.zeros(cap, dtype=bool)
+        if hasattr(self, "_f"):
+            n = self._n
+            f[:n], i[:n], ids[:n] = self._f[:n], self._i[:n], self._ids[:n]
+            radar[:n], stationary[:n], suspect[:n] = self._radar[:n], self._stationary[:n], self._suspect[:n]
+        self._f, self._i, self._ids, self._radar = f, i, ids, radar
+        self._stationary, self._suspect = stationary, suspect
+        self._cap = cap
+
+    _FIELDS = ("_ids", "_radar", "_stationary", "_suspect")  # copied on removal (_f/_i: via _fr/_ir)
+
+    def _sync(self) -> None:
+        """Copy the rows update() changed into the float and int arrays."""
+        dirty = self._dirty
+        if not dirty:
+            return
+        rows = list(dirty)
+        fr, ir = self._fr, self._ir
+        self._f[rows] = [fr[r] for r in rows]
+        self._i[rows] = [ir[r] for r in rows]
+        dirty.clear()
+
+    def _remove_row(self, row: int) -> None:
+        last = self._n - 1
+        key = (bool(self._radar[row]), int(self._ids[row]))
+        del self._rows[key]
+        if key[1] & TWIN_BIT:
+            self._shadow_born.pop(key[1], None)
+            self._duplicate_flagged.discard(key[1])
+        if row != last:
+            for name in self._FIELDS:
+                arr = getattr(self, name)
+                arr[row] = arr[last]
+            self._fr[row], self._ir[row], self._sr[row] = self._fr[last], self._ir[last], self._sr[last]
+            self._dirty.add(row)
+            self._rows[(bool(self._radar[row]), int(self._ids[row]))] = row
+        self._fr.pop()
+        self._ir.pop()
+        self._sr.pop()
+        self._dirty.discard(last)
+        self._n = last
+
+    def _new_row(self, key: tuple[bool, int]) -> int:
+        if self._n >= self.cfg.max_tracks:
+            self._sync()  # the rows changed since the last sync (usually a few): then the times are current
+            oldest = int(np.argmin(self._f[: self._n, self._T]))
+            self._remove_row(oldest)
+            self.counters["evicted"] += 1
+        if self._n >= self._cap:
+            self._alloc(min(self.cfg.max_tracks, 2 * self._cap))
+        row = self._n
+        self._n += 1
+        self._rows[key] = row
+        # Placeholders: the caller initialises the row (_init_row) at once.
+        self._fr.append(_NO_FLOATS)
+        self._ir.append(_NO_INTS)
+        self._sr.append(False)
+        return row
+
+    def __len__(self) -> int:
+        return self._n
+
+    def reset(self) -> None:
+        """Forget every track (counters are kept) and start listening afresh (no pop-up
+        judgement until ``drop_after_s`` of reports have been heard again)."""
+        self._n = 0
+        self._rows.clear()
+        self._fr.clear()
+        self._ir.clear()
+        self._sr.clear()
+        self._dirty.clear()
+        self._shadow_born.clear()
+        self._duplicate_flagged.clear()
+        self._listening_since = None
+
+    def set_popup_volume(self, radius_m: float, half_height_m: float, *, sphere: bool) -> None:
+        """Enable ``popup`` suspicion: a new ADS-B track inside this volume about the ownship
+        (sphere of ``radius_m``, or cylinder of ``radius_m`` and ``half_height_m``)."""
+        self._popup = (float(radius_m), float(half_height_m), bool(sphere))
+
+    def restart_listening(self) -> None:
+        """After a gap in reception (link loss): new tracks are not judged as pop-ups until
+        ``drop_after_s`` of reports have been heard again."""
+        self._listening_since = None
+
+    def drain_suspect_events(self) -> list[SuspectEvent]:
+        """The suspect events since the last call, oldest first (at most MAX_SUSPECT_EVENTS)."""
+        out = list(self.suspect_events)
+        self.suspect_events.clear()
+        return out
+
+    # ---------------------------------------------------------------- update
+    def update(self, report: TrafficReport, now: float, own: OwnState | None = None) -> bool:
+        """Fold one report received at ``now`` into the table. Returns True if accepted.
+
+        ``own`` (optional) enables co-located/co-moving own-echo rejection for ADS-B reports.
+        """
+        cfg = self.cfg
+        c = self.counters
+        t = float(report.t_s)
+        n_, e_, a_ = float(report.north_m), float(report.east_m), float(report.alt_m)
+        vn, ve, vu = float(report.v_north_mps), float(report.v_east_mps), float(report.v_up_mps)
+        declared_static = bool(report.stationary)
+        vel_valid = bool(report.velocity_valid) and not declared_static
+        # A finite sum means finite terms (NaN and inf propagate): the term-by-term check runs
+        # only when the sum is not (a NaN somewhere, or an overflow of huge values).
+        if not _isfinite(t + n_ + e_ + a_) and not (_isfinite(t) and _isfinite(n_) and _isfinite(e_)
+                                                     and _isfinite(a_)) or (
+            vel_valid and not _isfinite(vn + ve + vu) and not (_isfinite(vn) and _isfinite(ve) and _isfinite(vu))
+        ):
+            c["rejected_nan"] += 1
+            return False
+        if math.hypot(n_, e_) > cfg.max_range_m or abs(a_) > cfg.max_abs_alt_m:
+            c["rejected_range"] += 1
+            return False
+        if not vel_valid:
+            vn = ve = vu = 0.0
+        elif math.sqrt(vn * vn + ve * ve + vu * vu) > cfg.max_speed_mps:
+            c["rejected_speed"] += 1
+            return False
+        if t > now + cfg.future_tolerance_s:
+            c["rejected_time"] += 1
+            return False
+        is_radar = report.source == "radar"
+        if not is_radar:
+            if cfg.own_icao is not None and int(report.track_id) == cfg.own_icao:
+                c["own_echo"] += 1
+                return False
+            if own is not None and vel_valid and self._is_own_echo(t, n_, e_, a_, vn, ve, vu, own):
+                c["own_echo"] += 1
+                return False
+
+        if self._listening_since is None:
+            self._listening_since = now
+        key = (is_radar, int(report.track_id))
+        z = (n_, e_, -a_)
+        v_rep = (vn, ve, -vu)
+        row = self._rows.get(key)
+        if row is None:
+            row = self._new_row(key)
+            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+            c["created"] += 1
+            c["accepted"] += 1
+            if not is_radar and own is not None and self._is_popup(t, z, own, now):
+                self._mark_suspect(row, "popup")
+            return True
+        return self._fold(row, key, t, z, v_rep, vel_valid, declared_static)
+
+    def update_many(self, reports: Iterable[TrafficReport], now: float, own: OwnState | None = None) -> list[bool]:
+        """Fold a burst of reports all received at ``now`` (one datagram's or one read's worth),
+        in order; returns each one's :meth:`update` result. The table, counters and suspect
+        events afterwards are exactly those of calling :meth:`update` on each in turn, because
+        that is what it does: the batching win is in the storage, not in a second fold. The
+        numpy arrays are brought up to date once for the whole burst (one fancy-index write at
+        the next :meth:`predict`) instead of two row writes per report, and a caller hands over
+        a burst with one call."""
+        update = self.update
+        return [update(r, now, own) for r in reports]
+
+    def _fold(
+        self,
+        row: int,
+        key: tuple[bool, int],
+        t: float,
+        z: tuple[float, float, float],
+        v_rep: tuple[float, float, float],
+        vel_valid: bool,
+        declared_static: bool,
+    ) -> bool:
+        """Fold a checked report into existing ``row``. Returns True if the track took it."""
+        cfg = self.cfg
+        c = self.counters
+        is_radar = key[0]
+        shadow = bool(key[1] & TWIN_BIT)
+
+        f = self._fr[row]
+        known_i, updates, jumps = self._ir[row]
+        dt = t - f[6]
+        if not is_radar and not shadow and 0.0 <= dt <= cfg.duplicate_window_s \
+                and math.dist(z, f[0:3]) <= cfg.duplicate_distance_m:
+            # One report heard twice (PX4 forwards the injected original and re-emits it as its
+            # own): the same address at the same place. Not news: not folded in (a second fix
+            # a few ms later would fake a velocity), counted apart from the real rejections.
+            c["duplicate_reports"] += 1
+            return False
+        if dt <= 0.0:
+            # Same-time duplicates (two sensors, a resend) or out-of-order reports carry no news,
+            # unless the same address is somewhere else entirely (then it goes to the shadow).
+            c["rejected_old"] += 1
+            if not is_radar and not shadow and dt == 0.0:
+                far = math.dist(z, f[0:3]) > cfg.jump_gate_m + 3.0 * f[7]
+                if far:
+                    self._to_shadow(key, t, z, v_rep, vel_valid, declared_static)
+            return False
+
+        if dt > cfg.drop_after_s:
+            # Not heard for longer than a track lives (e.g. while the link was down): that track
+            # is dead even if no predict() has removed it yet; this report starts a new one.
+            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+            c["dropped"] += 1
+            c["created"] += 1
+            if shadow:
+                self._suspect[row] = True  # a shadow is suspect by construction
+            else:
+                c["accepted"] += 1
+            return True
+
+        x = f[0:3]
+        v = f[3:6]
+        vel_known = bool(known_i)
+        if vel_known:
+            xp = [x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt]
+            sigma = f[7] + f[8] * dt
+            gate = cfg.jump_gate_m + 0.5 * cfg.max_accel_mps2 * dt * dt + 3.0 * sigma
+        else:
+            # Second fix of a position-only track: the implied speed must be possible.
+            xp = x
+            gate = cfg.max_speed_mps * dt + 3.0 * f[7]
+        r = [z[0] - xp[0], z[1] - xp[1], z[2] - xp[2]]
+        miss = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        if miss > gate:
+            if shadow:
+                # A shadow follows the latest disagreeing position, whatever it is.
+                self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+                self._suspect[row] = True
+                c["shadow_updates"] += 1
+                self._check_duplicate(key[1], t)
+                return True
+            jumps += 1
+            if jumps < cfg.jump_reinit_count:
+                self._ir[row] = [known_i, updates, jumps]
+                self._dirty.add(row)
+                c["rejected_jump" if vel_known else "rejected_speed"] += 1
+                if not is_radar and vel_known:
+                    self._to_shadow(key, t, z, v_rep, vel_valid, declared_static)
+                return False
+            # Persistently elsewhere: believe the new position, but mark the track.
+            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+            self._mark_suspect(row, "teleport")
+            c["reinitialised"] += 1
+            c["accepted"] += 1
+            twin = self._rows.get((False, key[1] | TWIN_BIT)) if not is_radar else None
+            if twin is not None:
+                self._remove_row(twin)  # the track has moved to where its shadow was
+            return True
+
+        if vel_valid:
+            if dt >= 0.2:
+                mv = v if vel_known else v_rep
+                dvn = (z[0] - x[0]) / dt - 0.5 * (v_rep[0] + mv[0])
+                dve = (z[1] - x[1]) / dt - 0.5 * (v_rep[1] + mv[1])
+                dvd = (z[2] - x[2]) / dt - 0.5 * (v_rep[2] + mv[2])
+                if math.sqrt(dvn * dvn + dve * dve + dvd * dvd) > cfg.velocity_check_mps + 4.3 * cfg.position_sigma_m / dt:
+                    self._mark_suspect(row, "velocity")
+            new_x, new_v = z, v_rep
+        elif declared_static:
+            new_x, new_v = z, (0.0, 0.0, 0.0)
+        elif not vel_known:
+            new_x = z
+            new_v = ((z[0] - x[0]) / dt, (z[1] - x[1]) / dt, (z[2] - x[2]) / dt)
+        else:
+            a = cfg.radar_alpha
+            k = self._beta / dt
+            new_x = (xp[0] + a * r[0], xp[1] + a * r[1], xp[2] + a * r[2])
+            new_v = (v[0] + k * r[0], v[1] + k * r[1], v[2] + k * r[2])
+
+        updates += 1
+        speed = math.sqrt(new_v[0] * new_v[0] + new_v[1] * new_v[1] + new_v[2] * new_v[2])
+        stationary = declared_static or (updates >= STATIONARY_MIN_UPDATES and speed < cfg.stationary_speed_mps)
+        if stationary:
+            out_v: tuple[float, ...] = (0.0, 0.0, 0.0)
+            growth = 0.0
+        else:
+            out_v = new_v
+            growth = cfg.coast_sigma_growth_mps
+        self._fr[row] = [*new_x, *out_v, t, cfg.position_sigma_m, growth]
+        self._ir[row] = [1, updates, 0]
+        self._dirty.add(row)
+        if stationary != self._sr[row]:
+            self._sr[row] = stationary
+            self._stationary[row] = stationary
+        if shadow:
+            c["shadow_updates"] += 1
+            self._check_duplicate(key[1], t)
+            return True
+        c["accepted"] += 1
+        return True
+
+    def _to_shadow(
+        self,
+        key: tuple[bool, int],
+        t: float,
+        z: tuple[float, float, float],
+        v_rep: tuple[float, float, float],
+        vel_valid: bool,
+        declared_static: bool,
+    ) -> None:
+        """A report its ADS-B track rejected as a jump: fold it into (or start) its shadow."""
+        tkey = (False, key[1] | TWIN_BIT)
+        trow = self._rows.get(tkey)
+        if trow is not None:
+            self._fold(trow, tkey, t, z, v_rep, vel_valid, declared_static)
+            return
+        trow = self._new_row(tkey)  # may evict the oldest track, possibly the primary itself
+        self._init_row(trow, tkey, t, z, v_rep, vel_valid, declared_static)
+        self._shadow_born[tkey[1]] = t
+        self.counters["shadow_tracks"] += 1
+        self._mark_suspect(trow, "teleport", count=False)
+
+    def _check_duplicate(self, shadow_id: int, t: float) -> None:
+        """Shadow and track both updated since the shadow was born: one address, two places."""
+        if shadow_id in self._duplicate_flagged:
+            return
+        prow = self._rows.get((False, shadow_id & (TWIN_BIT - 1)))
+        born = self._shadow_born.get(shadow_id)
+        if prow is None or born is None or self._fr[prow][6] <= born:
+            return
+        self._duplicate_flagged.add(shadow_id)
+        srow = self._rows[(False, shadow_id)]
+        self._emit_suspect(srow, "duplicate", t)
+
+    def _init_row(
+        self,
+        row: int,
+        key: tuple[bool, int],
+        t: float,
+        z: tuple[float, float, float],
+        v_rep: tuple[float, float, float],
+        vel_valid: bool,
+        stationary: bool,
+    ) -> None:
+        cfg = self.cfg
+        known = vel_valid or stationary
+        v = v_rep if vel_valid else (0.0, 0.0, 0.0)
+        # No velocity yet: the position is all we know, so widen the uncertainty.
+        sigma = cfg.position_sigma_m * (1.0 if known else 2.0)
+        growth = 0.0 if stationary else cfg.coast_sigma_growth_mps
+        self._fr[row] = [*z, *v, t, sigma, growth]
+        self._ir[row] = [1 if known else 0, 1, 0]
+        self._dirty.add(row)
+        self._ids[row] = key[1]
+        self._radar[row] = key[0]
+        self._sr[row] = stationary
+        self._stationary[row] = stationary
+        self._suspect[row] = False
+
+    def _mark_suspect(self, row: int, reason: str, *, count: bool = True) -> None:
+        """Flag ``row`` suspect for ``reason`` (first time only). ``count``: the ``suspect``
+        counter counts tracks, not shadows (which are suspect by construction)."""
+        if not self._suspect[row]:
+            self._suspect[row] = True
+            if count:
+                self.counters["suspect"] += 1
+            self._emit_suspect(row, reason, float(self._fr[row][6]))
+
+    def _emit_suspect(self, row: int, reason: str, t: float) -> None:
+        self.counters[f"suspect_{reason}"] += 1
+        f = self._fr[row]
+        rid = int(self._ids[row])
+        self.suspect_events.append(SuspectEvent(
+            t_s=t, track_id=rid & (TWIN_BIT - 1), row_id=rid, is_radar=bool(self._radar[row]), reason=reason,
+            north_m=float(f[0]), east_m=float(f[1]), alt_m=-float(f[2])))
+
+    def _is_popup(self, t: float, z: tuple[float, float, float], own: OwnState, now: float) -> bool:
+        """New ADS-B track inside the pop-up volume while we have been listening long enough."""
+        if self._popup is None or self._listening_since is None:
+            return False
+        if now - self._listening_since < self.cfg.drop_after_s:
+            return False
+        radius, half_h, sphere = self._popup
+        dt = t - own.t_s
+        dn = z[0] - (own.north_m + own.v_north_mps * dt)
+        de = z[1] - (own.east_m + own.v_east_mps * dt)
+        du = -z[2] - (own.alt_m + own.v_up_mps * dt)
+        if sphere:
+            return dn * dn + de * de + du * du < radius * radius
+        return dn * dn + de * de < radius * radius and abs(du) < half_h
+
+    def _is_own_echo(
+        self, t: float, n_: float, e_: float, a_: float, vn: float, ve: float, vu: float, own: OwnState
+    ) -> bool:
+        """Co-located and co-moving with the ownship (dead-reckoned to the report time). Needs a
+        reported velocity: co-moving cannot be judged from one position."""
+        dt = t - own.t_s
+        dn = n_ - (own.north_m + own.v_north_mps * dt)
+        de = e_ - (own.east_m + own.v_east_mps * dt)
+        da = a_ - (own.alt_m + own.v_up_mps * dt)
+        if math.sqrt(dn * dn + de * de + da * da) > self.cfg.own_echo_distance_m:
+            return False
+        dvn, dve, dvu = vn - own.v_north_mps, ve - own.v_east_mps, vu - own.v_up_mps
+        return math.sqrt(dvn * dvn + dve * dve + dvu * dvu) <= self.cfg.own_echo_speed_mps
+
+    # ---------------------------------------------------------------- predict
+    def predict(self, now: float) -> TrackSet:
+        """Drop tracks older than ``drop_after_s`` and dead-reckon the rest to ``now``."""
+        n = self._n
+        if n == 0:
+            return TrackSet.empty(now)
+        self._sync()
+        age = now - self._f[:n, self._T]
+        dead = np.flatnonzero(age > self.cfg.drop_after_s)
+        if dead.size:
+            # Highest rows first so that swap-removal never moves a row still to be removed.
+            for row in dead[::-1]:
+                self._remove_row(int(row))
+            self.counters["dropped"] += int(dead.size)
+            n = self._n
+            if n == 0:
+                return TrackSet.empty(now)
+            self._sync()  # removal moved rows
+            age = now - self._f[:n, self._T]
+        age_c = np.maximum(age, 0.0)
+        f = self._f[:n]
+        vel = f[:, self._VEL].copy()
+        pos = f[:, self._POS] + vel * age[:, None]
+        sigma = f[:, self._SIG] + f[:, self._GROW] * age_c
+        return TrackSet(
+            t_s=now,
+            ids=self._ids[:n].copy(),
+            is_radar=self._radar[:n].copy(),
+            pos_ned=pos,
+            vel_ned=vel,
+            sigma_m=sigma,
+            stale=age > self.cfg.stale_after_s,
+            stationary=self._stationary[:n].copy(),
+            suspect=self._suspect[:n].copy(),
+            age_s=age_c,
+        )
+
+
+__all__ = [
+    "COUNTER_NAMES",
+    "FUTURE_TOLERANCE_S",
+    "JUMP_REINIT_COUNT",
+    "SUSPECT_REASONS",
+    "TWIN_BIT",
+    "SuspectEvent",
+    "TrackSet",
+    "Tracker",
+    "base_track_id",
+    "is_shadow_id",
+]

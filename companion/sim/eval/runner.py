@@ -1,0 +1,126 @@
+"""Fly one encounter or one arena with the fast-time simulator and reduce the run to an outcome.
+
+An outcome is a small JSON-able dict (so that it crosses process boundaries cheaply):
+
+``strategy``, ``completed``, ``sim_time_s``, ``min_distance_m`` (true 3-D), ``min_h_m`` /
+``min_v_m`` (components at that minimum), ``nmac`` (the NMAC cylinder, 152.4 m horizontal and
+30.5 m vertical, was penetrated at some step), ``los`` (the configured safety volume was
+penetrated: sphere of RS, or cylinder RS x ``height_m``), ``manoeuvres`` (manoeuvre events),
+``alerts`` (threat events), ``flicker`` (alerts raised again after a ``clear``),
+``reversals`` (consecutive manoeuvres of opposite sense: left<->right or up<->down),
+``path_length_m``, ``nominal_path_length_m``, ``max_dev_m`` (largest horizontal distance from the
+route).
+
+Truth is sampled at the sim's 50 Hz integration rate (``sim_vehicle.truth``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterable
+
+from companion.config import CompanionConfig
+from companion.sim.fastsim import run_scenario
+
+NMAC_H_M = 152.4  # 500 ft
+NMAC_V_M = 30.5  # 100 ft
+STRATEGIES: tuple[str, ...] = ("none", "seed", "optimal")
+_SENSE = {"left": ("lat", -1), "right": ("lat", 1), "up": ("vert", 1), "down": ("vert", -1)}
+
+
+def _gated(summary: dict[str, Any], gate_m: float) -> float:
+    """Smallest horizontal distance to any target while within ``gate_m`` vertically (inf if never)."""
+    for g in summary.get("gated_closest_approach", ()):
+        if abs(g["vertical_gate_m"] - gate_m) < 1e-9:
+            vals = [v for v in g["horizontal_m"].values() if v is not None]
+            return min(vals) if vals else float("inf")
+    raise KeyError(f"no gated closest approach for {gate_m} m in the summary")
+
+
+def event_counts(events: Iterable[dict[str, Any]]) -> dict[str, int]:
+    """Manoeuvres, alerts, alert flicker (re-alerts after a clear) and sense reversals."""
+    manoeuvres = alerts = flicker = reversals = 0
+    cleared = False
+    last: dict[str, int] = {}
+    for ev in events:
+        kind = ev.get("type")
+        if kind == "threat":
+            alerts += 1
+            if cleared:
+                flicker += 1
+                cleared = False
+        elif kind == "clear":
+            cleared = True
+        elif kind == "manoeuvre":
+            manoeuvres += 1
+            axis_sign = _SENSE.get(str(ev.get("manoeuvre")))
+            if axis_sign is not None:
+                axis, sign = axis_sign
+                if last.get(axis, sign) != sign:
+                    reversals += 1
+                last[axis] = sign
+    return {"manoeuvres": manoeuvres, "alerts": alerts, "flicker": flicker, "reversals": reversals}
+
+
+def outcome(result: Any, cfg: CompanionConfig) -> dict[str, Any]:
+    """Reduce a :class:`companion.sim.fastsim.FastSimResult` to an outcome (see the module doc)."""
+    s = result.summary
+    rs = cfg.safety.radius_m
+    md = s["min_distance_m"]
+    ca = s["closest_approach"]
+    best = min(ca.values(), key=lambda c: c["distance_m"]) if ca else None
+    if cfg.safety.volume == "sphere":
+        los = md is not None and md < rs
+    else:
+        los = _gated(s, cfg.safety.height_m) < rs
+    out = {
+        "strategy": s["strategy"],
+        "completed": bool(s["completed"]),
+        "sim_time_s": s["sim_time_s"],
+        "min_distance_m": md if md is not None else float("inf"),
+        "min_h_m": best["horizontal_m"] if best else float("inf"),
+        "min_v_m": best["vertical_m"] if best else float("inf"),
+        "nmac": _gated(s, NMAC_V_M) < NMAC_H_M,
+        "los": bool(los),
+        "path_length_m": s["path_length_m"],
+        "nominal_path_length_m": s["nominal_path_length_m"],
+        "max_dev_m": s["max_path_deviation_m"],
+    }
+    out.update(event_counts(result.events))
+    return out
+
+
+def fly(scenario: Any, cfg: CompanionConfig, strategy: str) -> dict[str, Any]:
+    """One fast-time run of ``scenario`` with ``strategy``, reduced to an outcome."""
+    gates = (NMAC_V_M,) if cfg.safety.volume == "sphere" else (NMAC_V_M, cfg.safety.height_m)
+    res = run_scenario(scenario, cfg, strategy, record_truth=False, truth_vertical_gates_m=gates)
+    return outcome(res, cfg)
+
+
+def run_encounter(index: int, *, seed: int = 1, variant: str = "straight",
+                  strategies: tuple[str, ...] = STRATEGIES, cfg: CompanionConfig | None = None) -> dict[str, Any]:
+    """Encounter ``index`` flown with each strategy: ``{"encounter": {...}, "runs": {strategy: outcome}}``."""
+    from companion.sim.eval.encounters import encounter_scenario, sample_encounter
+
+    cfg = cfg or CompanionConfig()
+    enc = sample_encounter(index, seed, variant)
+    sc = encounter_scenario(enc)
+    return {"encounter": enc.as_dict(), "runs": {s: fly(sc, cfg, s) for s in strategies}}
+
+
+def run_arena(arena: Any, n_static: int, n_moving: int, index: int, *, seed: int = 1,
+              strategies: tuple[str, ...] = STRATEGIES, cfg: CompanionConfig | None = None) -> dict[str, Any]:
+    """Arena ``index`` of a Table 1 row flown with each strategy; each outcome gets ``success``
+    (true separation never below RS and the mission completed within the time limit)."""
+    from companion.sim.eval.arena import arena_scenario, companion_config
+
+    acfg = companion_config(arena, cfg)
+    sc = arena_scenario(arena, n_static, n_moving, index, seed)
+    runs = {}
+    for s in strategies:
+        o = fly(sc, acfg, s)
+        o["success"] = (not o["los"]) and o["completed"]
+        runs[s] = o
+    return {"row": [n_static, n_moving], "index": index, "runs": runs}
+
+
+__all__ = ["NMAC_H_M", "NMAC_V_M", "STRATEGIES", "event_counts", "fly", "outcome", "run_arena", "run_encounter"]
