@@ -76,12 +76,21 @@ class SimProcess:
 
 class LossyRelay:
     """UDP relay on 127.0.0.1: clients send to ``port``; datagrams go to the server and back,
-    each dropped with probability ``loss_up`` / ``loss_down`` (seeded)."""
+    each dropped with probability ``loss_up`` / ``loss_down`` (seeded).
 
-    def __init__(self, server_port: int, *, loss_up: float, loss_down: float, seed: int) -> None:
+    Each direction draws from its own generator, so how the two directions interleave (a
+    matter of scheduling) does not change which datagrams are lost. ``always_drop`` lists
+    1-based datagram indices that are dropped in both directions whatever the draw: with few
+    datagrams in a short transfer, a 10 % draw can otherwise lose nothing (0.9**16 = 19 %),
+    and a test of loss must see loss."""
+
+    def __init__(self, server_port: int, *, loss_up: float, loss_down: float, seed: int,
+                 always_drop: tuple[int, ...] = (3,)) -> None:
         self.server = ("127.0.0.1", server_port)
         self.loss_up, self.loss_down = loss_up, loss_down
-        self.rng = random.Random(seed)
+        self.rngs = {"up": random.Random(seed), "down": random.Random(seed + 7919)}
+        self.always_drop = frozenset(always_drop)
+        self.seen = {"up": 0, "down": 0}
         self.client: tuple[str, int] | None = None
         self.dropped = {"up": 0, "down": 0}
         self.passed = {"up": 0, "down": 0}
@@ -96,8 +105,7 @@ class LossyRelay:
 
             def datagram_received(self, data, addr):
                 relay.client = addr
-                if relay.rng.random() < relay.loss_up:
-                    relay.dropped["up"] += 1
+                if relay.drops("up", relay.loss_up):
                     return
                 relay.passed["up"] += 1
                 relay.back.sendto(data)
@@ -109,8 +117,7 @@ class LossyRelay:
             def datagram_received(self, data, addr):
                 if relay.client is None:
                     return
-                if relay.rng.random() < relay.loss_down:
-                    relay.dropped["down"] += 1
+                if relay.drops("down", relay.loss_down):
                     return
                 relay.passed["down"] += 1
                 relay.front.sendto(data, relay.client)
@@ -118,6 +125,14 @@ class LossyRelay:
         await loop.create_datagram_endpoint(Front, local_addr=("127.0.0.1", 0))
         await loop.create_datagram_endpoint(Back, remote_addr=self.server)
         return self.front.get_extra_info("sockname")[1]
+
+    def drops(self, direction: str, loss: float) -> bool:
+        """Decide (and count) whether the next datagram in ``direction`` is lost."""
+        self.seen[direction] += 1
+        lost = self.rngs[direction].random() < loss or self.seen[direction] in self.always_drop
+        if lost:
+            self.dropped[direction] += 1
+        return lost
 
     def close(self) -> None:
         self.front.close()

@@ -70,8 +70,12 @@ async def start_service(cfg: Any, vehicle: FakeVehicle, tmp: Path, *, port: int 
     return run
 
 
-async def download_clean(port: int) -> list[MissionItem]:
-    """What the vehicle really holds, read over a fresh, clean link."""
+async def download_clean(port: int, *, target_system: int = 1) -> list[MissionItem]:
+    """What the vehicle really holds, read over a fresh, clean link.
+
+    ``target_system`` is the vehicle's system id, named rather than discovered: tests that
+    spray intact packets from other systems (a fuzzer's system 77 heartbeats reach every peer
+    of the fake vehicle, this client included) must not have the download adopt one of them."""
     from companion.config import MavlinkConfig
 
     # A ground station's download can meet the companion's own transfer (ArduPilot denies a
@@ -80,7 +84,8 @@ async def download_clean(port: int) -> list[MissionItem]:
     # a sim held for the companion (component 196) stays held.
     last: MissionError | None = None
     for _attempt in range(5):
-        async with VehicleLink(MavlinkConfig(system_id=250, component_id=190, heartbeat_timeout_s=3.0),
+        async with VehicleLink(MavlinkConfig(system_id=250, component_id=190, heartbeat_timeout_s=3.0,
+                                             target_system=target_system),
                                url=f"udpout:127.0.0.1:{port}") as link:
             await link.wait_for_vehicle(5.0)
             try:
