@@ -14,9 +14,11 @@ import textwrap
 import time
 from pathlib import Path
 
+import yaml
+
 from companion.mavlink.mission_protocol import Flavour, compare_missions
 from companion.runtime.state_file import read_state
-from tests.fakes.sim_process import start_sim
+from tests.fakes.sim_process import SCENARIOS, start_sim
 from tests.fakes.relay import Relay
 from tests.fakes.service import download_clean
 
@@ -47,6 +49,17 @@ def scenario(tmp: Path, encounters: int) -> Path:
     return p
 
 
+def long_lived(tmp: Path, name: str, duration_s: float) -> Path:
+    """A copy of the bundled scenario ``name`` that lasts ``duration_s`` of sim time: the sim
+    exits at the scenario's duration whatever ``--linger-s`` says, and a test that waits minutes
+    of wall time for transfers under loss needs the vehicle still there to download from."""
+    data = yaml.safe_load((SCENARIOS / name).read_text())
+    data["duration_s"] = duration_s
+    p = tmp / f"long_{name}"
+    p.write_text(yaml.safe_dump(data, sort_keys=False))
+    return p
+
+
 def wait_kind(run, kind: str, timeout_s: float) -> bool:  # noqa: ANN001
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -61,7 +74,8 @@ def download(port: int):
 
 
 def test_thirty_percent_loss_both_ways_with_garbage_ends_complete(tmp_path: Path) -> None:
-    run = start_sim(tmp_path, "head_on.yaml", speedup=5.0, extra=("--linger-s", "600"))
+    # 300 s of head-on at 5x is a minute of wall time; the waits below add up to ~5 minutes
+    run = start_sim(tmp_path, long_lived(tmp_path, "head_on.yaml", 3000.0), speedup=5.0, extra=("--linger-s", "3000"))
     operator = download(run.port)
     relay = Relay(run.port, seed=3)
     sim_port = run.port
