@@ -331,7 +331,7 @@ def targets(res: dict[str, Any]) -> list[dict[str, Any]]:
     for n, limit, met_key in ((d["n_tracks"], d["max_ratio"], "ratio_met"),
                               (d["small_n_tracks"], d["small_max_ratio"], "small_ratio_met")):
         r = rows_by_n[n]
-        out.append({"figure": f"detection, {n:,} tracks / numpy floor (one dot product)",
+        out.append({"figure": f"detection ({d.get('backend', 'numpy')} backend), {n:,} tracks / numpy floor (one dot product)",
                     "value": f"{r['sphere_ratio']:.1f}x sphere, {r['cylinder_ratio']:.1f}x cylinder",
                     "target": f"<= {limit:g}x", "met": bool(d[met_key])})
     plan = next((p for p in res["planning"] if p["strategy"] == "optimal" and p["conflicting"] == 100

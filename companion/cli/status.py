@@ -312,7 +312,8 @@ class StatusBoard:
             vo = self._own_vel
             own_pos = np.array([own.north_m, own.east_m, -own.alt_m]) + \
                 np.array([vo[0], vo[1], -vo[2]]) * max(0.0, now - own.last_s)
-            cpa = closest_approach(own_pos, np.array([vo[0], vo[1], -vo[2]]), pos, vel)
+            # numpy: a handful of tracks, and a watcher should not wait for a kernel compile
+            cpa = closest_approach(own_pos, np.array([vo[0], vo[1], -vo[2]]), pos, vel, backend="numpy")
             for i, k in enumerate(placed):
                 rel = pos[i] - own_pos
                 brg = math.degrees(math.atan2(rel[1], rel[0])) % 360.0

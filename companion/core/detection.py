@@ -37,7 +37,15 @@ enter (so for a sphere without margins a straight path enters iff ``d < RS``).
 Threat levels (:func:`threat_levels`) follow the time to entry with hysteresis: a level is raised
 as soon as ``t_entry <= threshold`` and held until ``t_entry > threshold + hysteresis_s``.
 
-Performance (``python -m bench.detect``): every path is whole-array numpy, with no per-track
+Backends: the numpy code below is always there; the same arithmetic also exists as compiled
+numba loops (:mod:`companion.core.detection_kernel`, installed with the ``fast`` extra), which
+give the same bits and remove the fixed per-call cost of ~40 numpy calls. ``COMPANION_KERNEL``
+(``auto``, the default: numba when importable; ``numpy``; ``numba``) picks the default once per
+process (:func:`default_backend`); the public functions take ``backend=`` to choose per call;
+:func:`warm_up` compiles or loads the kernels ahead of the first real call. Validation (shapes,
+finiteness, the error messages) is the same Python code for both.
+
+Performance (``python -m bench.detect``): every numpy path is whole-array numpy, with no per-track
 Python loop. Relative positions and velocities are laid out component-major ``(3, n)``, so each
 pass runs over contiguous rows; the Gram terms come from ``einsum`` over those rows; misses
 travel through the interval arithmetic as NaN, so the common path needs no masks; the rare
@@ -55,9 +63,12 @@ therefore runs the Gram terms on rows of a (3, m) work block.)
 
 from __future__ import annotations
 
+import functools
 import math
+import os
 import threading
 from dataclasses import dataclass
+from types import ModuleType
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -75,12 +86,104 @@ __all__ = [
     "SafetyVolume",
     "closest_approach",
     "detect_conflicts",
+    "default_backend",
     "entry_exit_rows",
     "entry_exit_times",
+    "resolve_backend",
     "threat_levels",
+    "warm_up",
 ]
 
 _INF = np.inf
+
+# --------------------------------------------------------------------------------------------
+# Backend: numpy (always) or the optional compiled kernel (companion/core/detection_kernel.py)
+
+BACKEND_ENV = "COMPANION_KERNEL"
+BACKENDS = ("auto", "numpy", "numba")
+
+
+@functools.cache
+def _kernel_module() -> ModuleType | None:
+    """``companion.core.detection_kernel`` if numba is importable, else None (imported once)."""
+    try:
+        from companion.core import detection_kernel
+    except ImportError:
+        return None
+    return detection_kernel
+
+
+def _unavailable(what: str) -> ImportError:
+    return ImportError(f"{what}: numba is not importable; install it (pip install 'daa-companion[fast]') "
+                       f"or choose {BACKEND_ENV}=numpy")
+
+
+def resolve_backend(value: str | None, source: str = BACKEND_ENV) -> str:
+    """The backend (``"numpy"`` or ``"numba"``) that the setting ``value`` selects.
+
+    ``None``, ``""`` and ``"auto"``: numba when importable, else numpy. ``"numba"`` raises
+    ``ImportError`` when numba is not importable; any other value ``ValueError``. ``source``
+    names the setting in those messages (the environment variable, or ``backend=``)."""
+    v = "auto" if value is None or value.strip() == "" else value.strip().lower()
+    if v not in BACKENDS:
+        allowed = ", ".join(repr(b) for b in BACKENDS)
+        raise ValueError(f"{source}: must be one of {allowed}, got {value!r}")
+    if v == "numpy":
+        return "numpy"
+    if _kernel_module() is None:
+        if v == "numba":
+            raise _unavailable(f"{source}=numba")
+        return "numpy"
+    return "numba"
+
+
+@functools.cache
+def default_backend() -> str:
+    """The backend used when a function's ``backend`` is None: ``COMPANION_KERNEL`` (``auto``
+    when unset), read on first use and fixed for the life of the process."""
+    return resolve_backend(os.environ.get(BACKEND_ENV))
+
+
+def _kernel(backend: str | None) -> ModuleType | None:
+    """The kernel module if ``backend`` (None: :func:`default_backend`) selects numba, else None."""
+    if backend is None:
+        b = default_backend()
+    elif backend == "numpy":
+        return None
+    else:
+        b = resolve_backend(backend, "backend")
+    return _kernel_module() if b == "numba" else None
+
+
+def warm_up(backend: str | None = None) -> str:
+    """Make the first real call fast: resolve the backend (raising on a bad ``COMPANION_KERNEL``)
+    and, for numba, compile or load from cache every kernel by running each public function
+    once on a few tracks, for every volume kind. Returns the backend name. Seconds on a fresh
+    install (compilation), a fraction of a second once cached."""
+    k = _kernel(backend)
+    name = "numpy" if k is None else "numba"
+    own = np.zeros(3)
+    pos = np.array([[500.0, 0.0, 0.0], [0.0, 10.0, 5.0]])
+    vel = np.array([[-20.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
+    volumes = (
+        SafetyVolume(kind="sphere", radius_m=50.0),
+        SafetyVolume(kind="sphere", radius_m=50.0, horizontal_margin_m=5.0, vertical_margin_m=2.0),
+        SafetyVolume(kind="cylinder", radius_m=50.0, half_height_m=20.0),
+    )
+    closest_approach(own, own, pos, vel, backend=name)
+    for vol in volumes:
+        detect_conflicts(own, own, pos, vel, vol, 30.0, backend=name)
+        detect_conflicts(own, own, pos, vel, vol, 30.0, np.ones(2), backend=name)
+        entry_exit_rows(pos.T.copy(), vel.T.copy(), vol, 30.0, 1.0, backend=name)
+        entry_exit_rows(pos.T.copy(), vel.T.copy(), vol, np.full(2, 30.0), np.ones(2), backend=name)
+    return name
+
+
+def _c_array(a: NDArray) -> NDArray:
+    """``a`` itself if C-contiguous, aligned and writeable, else a copy that is: the kernels are
+    compiled for that one layout, and any other would trigger a compilation mid-flight."""
+    return a if a.flags.carray else np.array(a, order="C")
+
 
 # --------------------------------------------------------------------------------------------
 # Safety volume
@@ -418,6 +521,8 @@ def entry_exit_times(
     volume: SafetyVolume,
     t_max_s: ArrayLike,
     inflate_m: ArrayLike = 0.0,
+    *,
+    backend: str | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Entry and exit times of the straight relative motion ``R + V t`` in the safety volume.
 
@@ -431,7 +536,9 @@ def entry_exit_times(
     inside the volume clipped to ``[0, t_max_s]``; ``t_entry_s = 0`` when already inside;
     ``t_entry_s = +inf`` and ``t_exit_s = -inf`` when the motion is not inside the volume at any
     time in ``[0, t_max_s]`` (never NaN). Non-finite positions/velocities raise ``ValueError``.
+    ``backend``: ``"numpy"``, ``"numba"`` or None (:func:`default_backend`); same results.
     """
+    kernel = _kernel(backend)
     p = _as_vec3(rel_pos_ned, "rel_pos_ned")
     v = _as_vec3(rel_vel_ned, "rel_vel_ned")
     t_max = np.asarray(t_max_s, dtype=np.float64)
@@ -442,12 +549,21 @@ def entry_exit_times(
         raise ValueError("inflate_m: must be finite and >= 0")
     shape = np.broadcast_shapes(p.shape[:-1], v.shape[:-1], t_max.shape, inflate.shape)
     m = int(np.prod(shape))
+    named = {"rel_pos_ned": p, "rel_vel_ned": v}
+    if kernel is not None:
+        # (m, 3) rows straight from the caller's arrays when they need no broadcasting
+        t_e, t_x = _entry_exit_compiled(
+            kernel, _flat(p, shape + (3,), (m, 3)), _flat(v, shape + (3,), (m, 3)), True, volume,
+            float(t_max) if t_max.ndim == 0 else _flat(t_max, shape, (m,)),
+            float(inflate) if inflate.ndim == 0 else _flat(inflate, shape, (m,)), named,
+        )
+        return t_e.reshape(shape), t_x.reshape(shape)
     pm = np.broadcast_to(p, shape + (3,)).reshape(m, 3)
     vm = np.broadcast_to(v, shape + (3,)).reshape(m, 3)
     tm = None if t_max.ndim == 0 else np.broadcast_to(t_max, shape).reshape(m)
     um = None if inflate.ndim == 0 else np.broadcast_to(inflate, shape).reshape(m)
     t_e, t_x = _entry_exit_chunks(pm.T, vm.T, volume, float(t_max) if tm is None else tm,
-                                  float(inflate) if um is None else um, {"rel_pos_ned": p, "rel_vel_ned": v})
+                                  float(inflate) if um is None else um, named, None)
     return t_e.reshape(shape), t_x.reshape(shape)
 
 
@@ -457,6 +573,8 @@ def entry_exit_rows(
     volume: SafetyVolume,
     t_max_s: NDArray[np.float64] | float,
     inflate_m: NDArray[np.float64] | float,
+    *,
+    backend: str | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """:func:`entry_exit_times` for inputs already laid out component-major, for hot callers.
 
@@ -467,8 +585,10 @@ def entry_exit_rows(
     point (the planner's clearance check builds them so). Non-finite positions or velocities
     still raise ``ValueError``. Returns ``(t_entry_s, t_exit_s)``, ``(m,)`` each, bit-identical
     to what :func:`entry_exit_times` returns for the same values (same kernels, same order).
+    ``backend`` as for :func:`entry_exit_times`.
     """
-    return _entry_exit_chunks(rel_pos, rel_vel, volume, t_max_s, inflate_m, {"rel_pos": rel_pos, "rel_vel": rel_vel})
+    return _entry_exit_chunks(rel_pos, rel_vel, volume, t_max_s, inflate_m, {"rel_pos": rel_pos, "rel_vel": rel_vel},
+                              _kernel(backend))
 
 
 def _entry_exit_chunks(
@@ -478,10 +598,14 @@ def _entry_exit_chunks(
     t_max_s: NDArray[np.float64] | float,
     inflate_m: NDArray[np.float64] | float,
     named: dict[str, NDArray[np.float64]],
+    kernel: ModuleType | None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The kernel of :func:`entry_exit_times` and :func:`entry_exit_rows`: ``(3, m)`` inputs
     (any strides), ``t_max_s``/``inflate_m`` floats or ``(m,)``, already checked; ``named``:
-    the caller's arguments, to name in the error if a position or velocity is not finite."""
+    the caller's arguments, to name in the error if a position or velocity is not finite;
+    ``kernel``: the compiled kernel module, or None for numpy."""
+    if kernel is not None:
+        return _entry_exit_compiled(kernel, rel_pos, rel_vel, False, volume, t_max_s, inflate_m, named)
     m = rel_pos.shape[1]
     horizontal = _needs_horizontal(volume)
     vector_t = np.ndim(t_max_s) != 0
@@ -513,6 +637,72 @@ def _entry_exit_chunks(
     return out[0], out[1]
 
 
+def _entry_exit_compiled(
+    kernel: ModuleType,
+    rel_pos: NDArray[np.float64],
+    rel_vel: NDArray[np.float64],
+    by_row: bool,
+    volume: SafetyVolume,
+    t_max_s: NDArray[np.float64] | float,
+    inflate_m: NDArray[np.float64] | float,
+    named: dict[str, NDArray[np.float64]],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_entry_exit_chunks` on the compiled kernel (same bits). ``rel_pos``/``rel_vel``:
+    ``(m, 3)`` if ``by_row``, else ``(3, m)``; the other arguments as there."""
+    m = rel_pos.shape[0 if by_row else 1]
+    per_t = np.ndim(t_max_s) != 0
+    per_u = np.ndim(inflate_m) != 0
+    out = np.empty((2, m))
+    ok = kernel.entry_exit_kernel(
+        _c_array(rel_pos), _c_array(rel_vel), by_row, _kind_code(kernel, volume),
+        float(volume.horizontal_extent_m), float(volume.vertical_extent_m),
+        _c_array(t_max_s) if per_t else _NO_ARRAY, 0.0 if per_t else float(t_max_s), per_t,  # type: ignore[arg-type]
+        _c_array(inflate_m) if per_u else _NO_ARRAY, 0.0 if per_u else float(inflate_m), per_u,  # type: ignore[arg-type]
+        _CHUNK, out, _kernel_scratch(m),
+    )
+    if not ok:
+        _raise_non_finite(named)
+    return out[0], out[1]
+
+
+def _flat(a: NDArray[np.float64], full: tuple[int, ...], flat: tuple[int, ...]) -> NDArray[np.float64]:
+    """``a`` broadcast to shape ``full`` and reshaped to ``flat``: a view of ``a`` when no
+    broadcasting is needed (so no copy, and not read-only as broadcast views are), else a copy."""
+    if a.shape == full:
+        return a.reshape(flat)
+    return np.broadcast_to(a, full).reshape(flat)
+
+
+# The kernels' (2, m) scratch block (r2 and tq for the finiteness test) comes from a per-thread
+# buffer reused from call to call, for the reason given at _POOL_MAX; problems above this many
+# elements get a fresh one. Never part of a result.
+_KERNEL_SCRATCH_MAX = 1 << 18
+
+
+def _kernel_scratch(m: int) -> NDArray[np.float64]:
+    """A C-contiguous ``(2, m)`` float64 work block for one kernel call (contents undefined)."""
+    if m > _KERNEL_SCRATCH_MAX:
+        return np.empty((2, m))
+    buf = getattr(_local, "kernel_scratch", None)
+    if buf is None or buf.shape[0] < 2 * m:
+        buf = np.empty(max(2 * m, 2048, 0 if buf is None else min(2 * buf.shape[0], 2 * _KERNEL_SCRATCH_MAX)))
+        _local.kernel_scratch = buf
+    return buf[: 2 * m].reshape(2, m)
+
+
+# Stand-in for a per-element argument given as one number (the kernel then reads the number and
+# never this). Writeable like the real arguments: a read-only array is another numba type, so
+# it would compile a second specialisation.
+_NO_ARRAY = np.zeros(1)
+
+
+def _kind_code(kernel: ModuleType, volume: SafetyVolume) -> int:
+    """The kernel's code for ``volume``: sphere, spheroid (unequal margins) or cylinder."""
+    if volume.kind == "cylinder":
+        return int(kernel.KIND_CYLINDER)
+    return int(kernel.KIND_SPHERE if volume.horizontal_margin_m == volume.vertical_margin_m else kernel.KIND_SPHEROID)
+
+
 # --------------------------------------------------------------------------------------------
 # Closest point of approach
 
@@ -541,22 +731,30 @@ class Cpa:
         return int(self.range_m.shape[0])
 
 
-def _prepare(
+def _validate(
     own_pos_ned: ArrayLike, own_vel_ned: ArrayLike, pos_ned: ArrayLike, vel_ned: ArrayLike
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], _Work]:
-    """Validate; return ``(R, V, pos, vel, work)`` with ``R``, ``V`` as ``(3, n)`` work arrays."""
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Check shapes and the ownship's finiteness (both backends); return float64 ``(own_p,
+    own_v, pos, vel)``: ``(3,)``, ``(3,)``, ``(n, 3)``, ``(n, 3)``."""
     own_p = _as_own(own_pos_ned, "own_pos_ned")
     own_v = _as_own(own_vel_ned, "own_vel_ned")
     pos = _as_tracks(pos_ned, "pos_ned")
     vel = _as_tracks(vel_ned, "vel_ned")
     if pos.shape != vel.shape:
         raise ValueError(f"pos_ned and vel_ned must have the same shape, got {pos.shape} and {vel.shape}")
+    return own_p, own_v, pos, vel
+
+
+def _relative(
+    own_p: NDArray[np.float64], own_v: NDArray[np.float64], pos: NDArray[np.float64], vel: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], _Work]:
+    """The numpy path's ``(R, V, work)``: ``R``, ``V`` as ``(3, n)`` work arrays."""
     w = _Work(pos.shape[0])
     r = w.f(3)
     v = w.f(3)
     np.subtract(pos.T, own_p[:, None], out=r)
     np.subtract(vel.T, own_v[:, None], out=v)
-    return r, v, pos, vel, w
+    return r, v, w
 
 
 # Rows of the one float block holding a result's arrays (one allocation per call, see _Work).
@@ -598,17 +796,42 @@ def _cpa(
     return cpa, g
 
 
+def _cpa_record(out: NDArray[np.float64], diverging: NDArray[np.bool_]) -> Cpa:
+    """The :class:`Cpa` whose arrays are the rows of the result block ``out`` (no copies)."""
+    return _record(  # type: ignore[return-value]
+        Cpa,
+        range_m=out[_RANGE],
+        t_cpa_s=out[_TCPA],
+        d_cpa_m=out[_D],
+        miss_ned=out[_MISS : _MISS + 3].T,
+        horizontal_cpa_m=out[_HCPA],
+        vertical_cpa_m=out[_VCPA],
+        diverging=diverging,
+    )
+
+
 def closest_approach(
-    own_pos_ned: ArrayLike, own_vel_ned: ArrayLike, pos_ned: ArrayLike, vel_ned: ArrayLike
+    own_pos_ned: ArrayLike, own_vel_ned: ArrayLike, pos_ned: ArrayLike, vel_ned: ArrayLike,
+    *, backend: str | None = None,
 ) -> Cpa:
     """CPA of each of ``n`` tracks relative to the ownship (eqs 3-6).
 
     ``own_pos_ned``, ``own_vel_ned``: shape ``(3,)``, NED metres and m/s. ``pos_ned``,
     ``vel_ned``: shape ``(n, 3)`` (``n`` may be 0). Returns a :class:`Cpa` of ``(n,)`` arrays.
-    Non-finite inputs raise ``ValueError`` naming the array and index.
+    Non-finite inputs raise ``ValueError`` naming the array and index. ``backend``:
+    ``"numpy"``, ``"numba"`` or None (:func:`default_backend`); same results.
     """
-    r, v, pos, vel, w = _prepare(own_pos_ned, own_vel_ned, pos_ned, vel_ned)
+    kernel = _kernel(backend)
+    own_p, own_v, pos, vel = _validate(own_pos_ned, own_vel_ned, pos_ned, vel_ned)
     n = pos.shape[0]
+    if kernel is not None:
+        out = np.empty((kernel.ROWS, n))
+        flags = np.empty((1, n), dtype=bool)
+        if not kernel.cpa_kernel(_c_array(own_p), _c_array(own_v), _c_array(pos), _c_array(vel), out,
+                                 _kernel_scratch(n), flags):
+            _raise_non_finite({"pos_ned": pos, "vel_ned": vel})
+        return _cpa_record(out, flags[0])
+    r, v, w = _relative(own_p, own_v, pos, vel)
     out = np.empty((_MISS + 3, n))
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         cpa, _ = _cpa(w, r, v, pos, vel, False, out, np.empty(n, dtype=bool))
@@ -647,18 +870,22 @@ def detect_conflicts(
     volume: SafetyVolume,
     lookahead_s: float,
     inflate_m: ArrayLike = 0.0,
+    *,
+    backend: str | None = None,
 ) -> Conflicts:
     """CPA and volume entry/exit of ``n`` tracks against the ownship over ``[0, lookahead_s]``.
 
     ``own_*``: shape ``(3,)``; ``pos_ned``/``vel_ned``: ``(n, 3)`` NED metres and m/s;
     ``inflate_m``: scalar or ``(n,)`` per-track uncertainty (metres) added to the horizontal and
     vertical extents of ``volume``. ``n = 0`` returns empty arrays. Bad shapes or non-finite
-    values raise ``ValueError`` naming the argument.
+    values raise ``ValueError`` naming the argument. ``backend``: ``"numpy"``, ``"numba"`` or
+    None (:func:`default_backend`); same results.
     """
+    kernel = _kernel(backend)
     lookahead = float(lookahead_s)
     if not (math.isfinite(lookahead) and lookahead >= 0):
         raise ValueError(f"lookahead_s: must be a finite number >= 0, got {lookahead_s}")
-    r, v, pos, vel, w = _prepare(own_pos_ned, own_vel_ned, pos_ned, vel_ned)
+    own_p, own_v, pos, vel = _validate(own_pos_ned, own_vel_ned, pos_ned, vel_ned)
     n = pos.shape[0]
     inflate: NDArray[np.float64] | float
     if np.ndim(inflate_m) == 0:
@@ -671,6 +898,9 @@ def detect_conflicts(
             raise ValueError(f"inflate_m: must be a scalar or shape ({n},), got {inflate.shape}")
         if not (np.isfinite(inflate).all() and (inflate >= 0).all()):
             raise ValueError("inflate_m: must be finite and >= 0")
+    if kernel is not None:
+        return _detect_compiled(kernel, own_p, own_v, pos, vel, volume, lookahead, inflate)
+    r, v, w = _relative(own_p, own_v, pos, vel)
     out = np.empty((_MISS + 3, n))
     flags = np.empty((3, n), dtype=bool)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
@@ -678,6 +908,29 @@ def detect_conflicts(
         _intervals(w, r, v, g, volume, lookahead, inflate, out[_ENTRY], out[_EXIT], flags[1], flags[2])
     return _record(  # type: ignore[return-value]
         Conflicts, cpa=cpa, t_entry_s=out[_ENTRY], t_exit_s=out[_EXIT], threat=flags[2], inside=flags[1]
+    )
+
+
+def _detect_compiled(
+    kernel: ModuleType, own_p: NDArray[np.float64], own_v: NDArray[np.float64], pos: NDArray[np.float64],
+    vel: NDArray[np.float64], volume: SafetyVolume, lookahead: float, inflate: NDArray[np.float64] | float,
+) -> Conflicts:
+    """:func:`detect_conflicts` on the compiled kernel, inputs already validated (same bits)."""
+    n = pos.shape[0]
+    out = np.empty((kernel.ROWS, n))
+    flags = np.empty((3, n), dtype=bool)  # diverging, inside, threat
+    per_track = not isinstance(inflate, float)
+    ok = kernel.conflicts_kernel(
+        _c_array(own_p), _c_array(own_v), _c_array(pos), _c_array(vel), _kind_code(kernel, volume),
+        float(volume.horizontal_extent_m), float(volume.vertical_extent_m), lookahead,
+        _c_array(inflate) if per_track else _NO_ARRAY, 0.0 if per_track else inflate, per_track,  # type: ignore[arg-type]
+        out, _kernel_scratch(n), flags,
+    )
+    if not ok:
+        _raise_non_finite({"pos_ned": pos, "vel_ned": vel})
+    return _record(  # type: ignore[return-value]
+        Conflicts, cpa=_cpa_record(out, flags[0]), t_entry_s=out[_ENTRY], t_exit_s=out[_EXIT],
+        threat=flags[2], inside=flags[1],
     )
 
 

@@ -36,6 +36,7 @@ from typing import Any, TextIO
 from companion.config import CompanionConfig
 from companion.core.avoidance import AvoidanceCore
 from companion.core.clock import VehicleClock
+from companion.core.detection import warm_up
 from companion.core.events import CountersEvent, Event
 from companion.core.model import OwnState
 from companion.mavlink.codec import (
@@ -403,6 +404,19 @@ def run_from_cli(cfg: CompanionConfig, args: argparse.Namespace) -> int:
     if problem is not None:
         log.error("%s", problem)
         return 1
+    # Compile (or load from cache) the detection kernels before the first decision cycle: a
+    # first compile takes seconds, and inside a cycle it would stall the event loop.
+    t0 = time.monotonic()
+    try:
+        backend = warm_up()
+    except (ImportError, ValueError) as exc:
+        log.error("%s", exc)
+        return 1
+    except Exception as exc:  # noqa: BLE001 - a kernel that does not compile must not fly
+        log.error("the compiled detection kernels failed to build (%s: %s); COMPANION_KERNEL=numpy runs without them",
+                  type(exc).__name__, str(exc).splitlines()[0] if str(exc) else "")
+        return 1
+    log.info("detection backend %s (ready in %.1f s)", backend, time.monotonic() - t0)
     service = CompanionService(cfg, url=url, events_path=events_path)
 
     async def main() -> int:
