@@ -128,6 +128,38 @@ class VehicleConfig:
         _check(self.min_alt_m < self.max_alt_m, "min_alt_m", f"must be < max_alt_m ({self.max_alt_m}), got {self.min_alt_m}")
 
 
+#: ADSB_EMITTER_TYPE values (MAVLink common.xml) of aircraft with a crew on board: LIGHT,
+#: SMALL, LARGE, HIGH_VORTEX_LARGE, HEAVY, HIGHLY_MANUV, ROTOCRAFT, GLIDER, LIGHTER_AIR,
+#: PARACHUTE, ULTRA_LIGHT. Not crewed: UAV (14), SPACE (15), the surface vehicles (17, 18) and
+#: POINT_OBSTACLE (19); unknown: NO_INFO (0) and the unassigned values (8, 13, 16).
+CREWED_EMITTER_TYPES = (1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RulesOfAirConfig:
+    """``planner.rules_of_air``: give way to crewed traffic the way a pilot expects (strategy
+    ``optimal``; docs/planner.md, "Rules of the air"). A preference among equally safe plans,
+    never a constraint on safety. Off by default for now: with it on, the demo scenario needs
+    9 mission uploads instead of 6 (the young radar pop-up's settling velocity re-plans a pass
+    that the compliant head-on avoidance left on the other side of the route)."""
+
+    enabled: bool = False
+    crewed_emitter_types: tuple[int, ...] = CREWED_EMITTER_TYPES  # ADSB_EMITTER_TYPE values that carry a crew
+    unknown_is_crewed: bool = False  # ADS-B with no type (NO_INFO 0, unassigned 8, 13, 16) counts as crewed
+    head_on_within_deg: float = 30.0  # tracks within this of opposite, intruder ahead: head-on
+    overtaking_within_deg: float = 70.0  # approaching from behind within this of the other's tail (and faster): overtaking
+    level_band_m: float = 30.0  # a crewed aircraft within this height of us is at our level (no sense to cross)
+
+    def __post_init__(self) -> None:
+        for i, v in enumerate(self.crewed_emitter_types):
+            _check(0 <= v <= 19, f"crewed_emitter_types[{i}]", f"must be an ADSB_EMITTER_TYPE 0..19, got {v}")
+        _check(0 < self.head_on_within_deg < 90, "head_on_within_deg", f"must be in (0, 90) degrees, got {self.head_on_within_deg}")
+        _check(0 < self.overtaking_within_deg < 90, "overtaking_within_deg",
+               f"must be in (0, 90) degrees, got {self.overtaking_within_deg}")
+        _check(self.level_band_m >= 0 and math.isfinite(self.level_band_m), "level_band_m",
+               f"must be a finite number >= 0, got {self.level_band_m}")
+
+
 @dataclass(frozen=True, kw_only=True)
 class PlannerConfig:
     #: Old key names still accepted (config keys are a contract): old -> new.
@@ -147,6 +179,7 @@ class PlannerConfig:
     commit_growth_mps: float = 1.0  # ... plus this much per second of prediction (track velocity error)
     commit_guard_fraction: float = 0.25  # ... and stay clear this fraction of the look-ahead past it
     max_side_tracks: int = 8  # pass sides are remembered against at most this many most imminent threats
+    rules_of_air: RulesOfAirConfig = field(default_factory=RulesOfAirConfig)  # give way to crewed traffic
 
     @property
     def lateral_offsets_m(self) -> tuple[float, ...]:
@@ -466,12 +499,14 @@ def config_to_dict(cfg: Any) -> dict[str, Any]:
 
 
 __all__ = [
+    "CREWED_EMITTER_TYPES",
     "CompanionConfig",
     "ConfigError",
     "LoggingConfig",
     "MavlinkConfig",
     "MissionConfig",
     "PlannerConfig",
+    "RulesOfAirConfig",
     "SafetyConfig",
     "ServiceConfig",
     "TrackingConfig",

@@ -51,6 +51,13 @@ planner:
   commit_growth_mps: 1.0      # ...plus this much per second of prediction (track velocity error)
   commit_guard_fraction: 0.25 # ...and stay clear this fraction of the look-ahead beyond it
   max_side_tracks: 8          # pass sides are remembered against at most this many most imminent threats
+  rules_of_air:               # give way to crewed traffic as a pilot expects (optimal only; docs/planner.md)
+    enabled: false            # true: turn on (off by default for now, docs/planner.md); false: every intruder alike
+    crewed_emitter_types: [1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12] # ADSB_EMITTER_TYPE values with a crew (LIGHT ... ULTRA_LIGHT; not UAV 14, obstacles 19)
+    unknown_is_crewed: false  # true: ADS-B traffic with no type (NO_INFO 0, unassigned 8/13/16) counts as crewed; radar never does
+    head_on_within_deg: 30.0  # tracks within this of opposite, the intruder ahead: head-on (we turn right)
+    overtaking_within_deg: 70.0 # from behind within this of the slower one's tail: overtaking (we pass it on its right)
+    level_band_m: 30.0        # crewed traffic within this height of us is at our level (climbing or descending away crosses nothing)
 
 tracking:
   stale_after_s: 3.0          # no report for this long: coast (dead-reckon)

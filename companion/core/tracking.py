@@ -55,6 +55,10 @@ be equal never merge):
   last report and within ``duplicate_distance_m`` of that report's position is one report heard twice (PX4 forwards injected ADS-B and re-emits it as
   its own): not folded in (``update`` returns False) and counted as ``duplicate_reports``,
   not as a rejection.
+- Emitter type: each ADS-B track keeps the ``ADSB_EMITTER_TYPE`` of the latest report folded
+  into it (a shadow track that of the report that started or moved it); radar tracks and
+  reports without a type have ``-1``. The planner's rules of the air tell crewed traffic from
+  drones and obstacles by it (:attr:`TrackSet.emitter_type`).
 - Memory is bounded by ``max_tracks``: a new track beyond it evicts the track with the oldest
   report (``evicted``).
 
@@ -91,6 +95,8 @@ STATIONARY_MIN_UPDATES = 3
 TWIN_BIT = 1 << 40
 #: Why a track is suspect (spoof-like); see the module docstring.
 SUSPECT_REASONS = ("teleport", "duplicate", "velocity", "popup")
+#: ``TrackSet.emitter_type`` of a radar track or of an ADS-B report without a (valid) type.
+NO_EMITTER_TYPE = -1
 #: Suspect events kept until drained (oldest dropped first): memory stays bounded under a flood.
 MAX_SUSPECT_EVENTS = 256
 #: A new row's placeholder values until _init_row fills it (never read).
@@ -153,8 +159,10 @@ class TrackSet:
 
     ``pos_ned`` (n, 3) metres in the local NED frame (down = -altitude), dead-reckoned to ``t_s``;
     ``vel_ned`` (n, 3) m/s; ``sigma_m`` (n,) 1-sigma position uncertainty at ``t_s``;
-    ``age_s`` (n,) seconds since the last accepted report. The arrays are copies: the caller
-    may keep them.
+    ``age_s`` (n,) seconds since the last accepted report; ``emitter_type`` (n,) int16, the
+    ``ADSB_EMITTER_TYPE`` (0..255 as MAVLink carries it) of the latest report folded into an
+    ADS-B track, ``-1`` for radar tracks and reports without one (omitted by a caller: all
+    ``-1``). The arrays are copies: the caller may keep them.
     """
 
     t_s: float
@@ -167,6 +175,13 @@ class TrackSet:
     stationary: NDArray[np.bool_]
     suspect: NDArray[np.bool_]
     age_s: NDArray[np.float64]
+    # Optional so that callers which build a TrackSet by hand (tests, benchmarks) need not know
+    # about it; __post_init__ makes it an (n,) array of -1 ("not reported").
+    emitter_type: NDArray[np.int16] | None = None
+
+    def __post_init__(self) -> None:
+        if self.emitter_type is None:
+            object.__setattr__(self, "emitter_type", np.full(self.ids.shape[0], NO_EMITTER_TYPE, dtype=np.int16))
 
     @staticmethod
     def empty(t_s: float) -> "TrackSet":
@@ -181,6 +196,7 @@ class TrackSet:
             stationary=np.zeros(0, dtype=bool),
             suspect=np.zeros(0, dtype=bool),
             age_s=np.zeros(0),
+            emitter_type=np.zeros(0, dtype=np.int16),
         )
 
     def __len__(self) -> int:
@@ -208,6 +224,7 @@ class Tracker:
         self._fr: list[list[float]] = []
         self._ir: list[list[int]] = []
         self._sr: list[bool] = []  # stationary, mirrored (the array is written at once)
+        self._er: list[int] = []  # emitter type, mirrored (the array is written only on a change)
         self._dirty: set[int] = set()  # rows whose _f/_i array rows lag _fr/_ir
         self._alloc(min(64, cfg.max_tracks))
         self._shadow_born: dict[int, float] = {}  # shadow id -> report time it was created
@@ -234,15 +251,17 @@ class Tracker:
         radar = np.zeros(cap, dtype=bool)
         stationary = np.zeros(cap, dtype=bool)
         suspect = np.zeros(cap, dtype=bool)
+        emitter = np.full(cap, NO_EMITTER_TYPE, dtype=np.int16)
         if hasattr(self, "_f"):
             n = self._n
             f[:n], i[:n], ids[:n] = self._f[:n], self._i[:n], self._ids[:n]
             radar[:n], stationary[:n], suspect[:n] = self._radar[:n], self._stationary[:n], self._suspect[:n]
+            emitter[:n] = self._emitter[:n]
         self._f, self._i, self._ids, self._radar = f, i, ids, radar
-        self._stationary, self._suspect = stationary, suspect
+        self._stationary, self._suspect, self._emitter = stationary, suspect, emitter
         self._cap = cap
 
-    _FIELDS = ("_ids", "_radar", "_stationary", "_suspect")  # copied on removal (_f/_i: via _fr/_ir)
+    _FIELDS = ("_ids", "_radar", "_stationary", "_suspect", "_emitter")  # copied on removal (_f/_i: via _fr/_ir)
 
     def _sync(self) -> None:
         """Copy the rows update() changed into the float and int arrays."""
@@ -267,11 +286,13 @@ class Tracker:
                 arr = getattr(self, name)
                 arr[row] = arr[last]
             self._fr[row], self._ir[row], self._sr[row] = self._fr[last], self._ir[last], self._sr[last]
+            self._er[row] = self._er[last]
             self._dirty.add(row)
             self._rows[(bool(self._radar[row]), int(self._ids[row]))] = row
         self._fr.pop()
         self._ir.pop()
         self._sr.pop()
+        self._er.pop()
         self._dirty.discard(last)
         self._n = last
 
@@ -290,6 +311,7 @@ class Tracker:
         self._fr.append(_NO_FLOATS)
         self._ir.append(_NO_INTS)
         self._sr.append(False)
+        self._er.append(NO_EMITTER_TYPE)
         return row
 
     def __len__(self) -> int:
@@ -303,6 +325,7 @@ class Tracker:
         self._fr.clear()
         self._ir.clear()
         self._sr.clear()
+        self._er.clear()
         self._dirty.clear()
         self._shadow_born.clear()
         self._duplicate_flagged.clear()
@@ -357,6 +380,10 @@ class Tracker:
             c["rejected_time"] += 1
             return False
         is_radar = report.source == "radar"
+        # ADSB_EMITTER_TYPE is a uint8 on the wire; anything else (radar: None) is "not reported"
+        emitter = report.emitter_type
+        if is_radar or emitter is None or not 0 <= emitter <= 255:
+            emitter = NO_EMITTER_TYPE
         if not is_radar:
             if cfg.own_icao is not None and int(report.track_id) == cfg.own_icao:
                 c["own_echo"] += 1
@@ -373,13 +400,13 @@ class Tracker:
         row = self._rows.get(key)
         if row is None:
             row = self._new_row(key)
-            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static, emitter)
             c["created"] += 1
             c["accepted"] += 1
             if not is_radar and own is not None and self._is_popup(t, z, own, now):
                 self._mark_suspect(row, "popup")
             return True
-        return self._fold(row, key, t, z, v_rep, vel_valid, declared_static)
+        return self._fold(row, key, t, z, v_rep, vel_valid, declared_static, emitter)
 
     def update_many(self, reports: Iterable[TrafficReport], now: float, own: OwnState | None = None) -> list[bool]:
         """Fold a burst of reports all received at ``now`` (one datagram's or one read's worth),
@@ -401,8 +428,11 @@ class Tracker:
         v_rep: tuple[float, float, float],
         vel_valid: bool,
         declared_static: bool,
+        emitter: int,
     ) -> bool:
-        """Fold a checked report into existing ``row``. Returns True if the track took it."""
+        """Fold a checked report into existing ``row``. Returns True if the track took it.
+        ``emitter``: the report's emitter type (:data:`NO_EMITTER_TYPE` if none), kept when the
+        report is taken."""
         cfg = self.cfg
         c = self.counters
         is_radar = key[0]
@@ -425,13 +455,13 @@ class Tracker:
             if not is_radar and not shadow and dt == 0.0:
                 far = math.dist(z, f[0:3]) > cfg.jump_gate_m + 3.0 * f[7]
                 if far:
-                    self._to_shadow(key, t, z, v_rep, vel_valid, declared_static)
+                    self._to_shadow(key, t, z, v_rep, vel_valid, declared_static, emitter)
             return False
 
         if dt > cfg.drop_after_s:
             # Not heard for longer than a track lives (e.g. while the link was down): that track
             # is dead even if no predict() has removed it yet; this report starts a new one.
-            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static, emitter)
             c["dropped"] += 1
             c["created"] += 1
             if shadow:
@@ -456,7 +486,7 @@ class Tracker:
         if miss > gate:
             if shadow:
                 # A shadow follows the latest disagreeing position, whatever it is.
-                self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+                self._init_row(row, key, t, z, v_rep, vel_valid, declared_static, emitter)
                 self._suspect[row] = True
                 c["shadow_updates"] += 1
                 self._check_duplicate(key[1], t)
@@ -467,10 +497,10 @@ class Tracker:
                 self._dirty.add(row)
                 c["rejected_jump" if vel_known else "rejected_speed"] += 1
                 if not is_radar and vel_known:
-                    self._to_shadow(key, t, z, v_rep, vel_valid, declared_static)
+                    self._to_shadow(key, t, z, v_rep, vel_valid, declared_static, emitter)
                 return False
             # Persistently elsewhere: believe the new position, but mark the track.
-            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static)
+            self._init_row(row, key, t, z, v_rep, vel_valid, declared_static, emitter)
             self._mark_suspect(row, "teleport")
             c["reinitialised"] += 1
             c["accepted"] += 1
@@ -514,6 +544,9 @@ class Tracker:
         if stationary != self._sr[row]:
             self._sr[row] = stationary
             self._stationary[row] = stationary
+        if emitter != self._er[row]:  # rare (a type changes mid-flight): no array write per report
+            self._er[row] = emitter
+            self._emitter[row] = emitter
         if shadow:
             c["shadow_updates"] += 1
             self._check_duplicate(key[1], t)
@@ -529,15 +562,16 @@ class Tracker:
         v_rep: tuple[float, float, float],
         vel_valid: bool,
         declared_static: bool,
+        emitter: int,
     ) -> None:
         """A report its ADS-B track rejected as a jump: fold it into (or start) its shadow."""
         tkey = (False, key[1] | TWIN_BIT)
         trow = self._rows.get(tkey)
         if trow is not None:
-            self._fold(trow, tkey, t, z, v_rep, vel_valid, declared_static)
+            self._fold(trow, tkey, t, z, v_rep, vel_valid, declared_static, emitter)
             return
         trow = self._new_row(tkey)  # may evict the oldest track, possibly the primary itself
-        self._init_row(trow, tkey, t, z, v_rep, vel_valid, declared_static)
+        self._init_row(trow, tkey, t, z, v_rep, vel_valid, declared_static, emitter)
         self._shadow_born[tkey[1]] = t
         self.counters["shadow_tracks"] += 1
         self._mark_suspect(trow, "teleport", count=False)
@@ -563,6 +597,7 @@ class Tracker:
         v_rep: tuple[float, float, float],
         vel_valid: bool,
         stationary: bool,
+        emitter: int,
     ) -> None:
         cfg = self.cfg
         known = vel_valid or stationary
@@ -578,6 +613,8 @@ class Tracker:
         self._sr[row] = stationary
         self._stationary[row] = stationary
         self._suspect[row] = False
+        self._er[row] = emitter
+        self._emitter[row] = emitter
 
     def _mark_suspect(self, row: int, reason: str, *, count: bool = True) -> None:
         """Flag ``row`` suspect for ``reason`` (first time only). ``count``: the ``suspect``
@@ -660,6 +697,7 @@ class Tracker:
             stationary=self._stationary[:n].copy(),
             suspect=self._suspect[:n].copy(),
             age_s=age_c,
+            emitter_type=self._emitter[:n].copy(),
         )
 
 
@@ -667,6 +705,7 @@ __all__ = [
     "COUNTER_NAMES",
     "FUTURE_TOLERANCE_S",
     "JUMP_REINIT_COUNT",
+    "NO_EMITTER_TYPE",
     "SUSPECT_REASONS",
     "TWIN_BIT",
     "SuspectEvent",

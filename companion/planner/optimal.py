@@ -46,7 +46,12 @@ cheapest of the first non-empty tier wins:
    track's velocity wobbles by 1-2 m/s). Plans are made with this spare margin and kept while
    clear with the plain one, so path-following error and track noise do not re-plan them.
 
-in the order (1, 2, 3), (1, 2), (1, 3), (1), (2, 3), (2), (3), none of them. Cost (metres) =
+in the order (1, 2, 3), (1, 2), (1, 3), (1), (2, 3), (2), (3), none of them. When crewed traffic
+(``planner.rules_of_air``, :mod:`rules_of_air`) is among the threats, a tier *complies* (passes
+every crewed threat on the side the rules of the air prefer and does not climb or descend
+across its level) sits between 2 and 3: (1, 2, c, 3), (1, 2, c), (1, 2, 3), (1, 2), ... -- a
+preference among equally safe candidates; without crewed threats the order above is unchanged.
+Cost (metres) =
 extra path length + altitude change (climb and return) + time lost to a slower speed (times
 cruise speed) + ``side_change_penalty * look-ahead distance`` when its side of the route is
 opposite the side already committed to + ``RS`` when it does not rejoin inside the window + up to
@@ -107,6 +112,7 @@ from companion.planner.common import (
     threat_report,
 )
 from companion.planner.route import RouteFrame, waypoints_ned
+from companion.planner.rules_of_air import Encounter, classify, complies, crewed_mask
 from companion.planner.sides import SideMemory, pass_sides
 from companion.planner.trajectory import VehicleLimits, build_segments, sidestep
 
@@ -150,6 +156,34 @@ class _Choice:
     reverses: bool
     lateral_m: NDArray[np.float64]
     vertical_m: NDArray[np.float64]
+
+
+@dataclass(frozen=True, kw_only=True)
+class _CrewedThreats:
+    """The crewed tracks among the threats of one re-plan: ``idx`` (m,) indices into the
+    :class:`TrackArrays`, ``encounters`` (m,) their classes (:mod:`rules_of_air`)."""
+
+    idx: NDArray[np.int64]
+    encounters: list[Encounter]
+
+
+class _Stage(NamedTuple):
+    """One search stage (first: single offsets; second: chains) as checked: its ``K``
+    candidates, their waypoints (``batch``), segments and clearance, ``cost`` (K,) metres, and
+    the (K,) masks and (K, n) pass sides the preference tiers are built from."""
+
+    cands: list[_Cand]
+    batch: "_KnotBatch"
+    clr: object  # clearance.Clearance
+    cost: NDArray[np.float64]
+    clear: NDArray[np.bool_]  # nothing enters the inflated volume within H
+    reverses: NDArray[np.bool_]  # passes a remembered threat on the opposite side
+    lateral: NDArray[np.float64]  # (K, n) pass sides against the side tracks (see sides.py)
+    vertical: NDArray[np.float64]
+    lasting: NDArray[np.bool_]  # clear with the commit margin past the guard
+    segs: object  # trajectory.Segments
+    resolves: NDArray[np.bool_]  # no threat enters the volume within H2
+    complying: NDArray[np.bool_]  # passes every crewed threat as the rules of the air prefer
 
 
 class _KnotBatch:
@@ -274,6 +308,11 @@ class OptimalPlanner:
         self.commit_extra_m = min(cfg.planner.commit_extra_m, self.volume.horizontal_extent_m, self.volume.vertical_extent_m)
         self.commit_guard_s = cfg.planner.commit_guard_fraction * cfg.safety.lookahead_s
         self._max_intercept_rad = MAX_INTERCEPT_MULTIROTOR_RAD if cfg.vehicle.type == "multirotor" else MAX_INTERCEPT_RAD
+        # rules of the air: the encounter class of each crewed threat (key as in SideMemory),
+        # fixed when first classified and kept for the encounter (as the pass sides are): our
+        # own avoidance turn would otherwise re-classify it (after turning right away from a
+        # head-on, the intruder converges from our left)
+        self.encounters: dict[int, Encounter] = {}
         self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0}
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
         self._v_force = self.limits.cruise_speed_mps  # speed the vehicle holds (m/s)
@@ -496,12 +535,13 @@ class OptimalPlanner:
 
     def _search(
         self, own: OwnState, route: RouteContext, frame: RouteFrame, ta: TrackArrays, v: float, s_conf_end: float,
-        side_idx: NDArray[np.int64], threat_idx: NDArray[np.int64],
+        side_idx: NDArray[np.int64], threat_idx: NDArray[np.int64], crewed: _CrewedThreats | None = None,
     ) -> _Choice | None:
         """The cheapest candidate of the first non-empty preference tier (see the module
         docstring), else the best effort. ``side_idx``: indices into ``ta`` of the tracks whose
         pass sides are remembered or are to be committed; ``threat_idx``: the tracks in conflict
-        on the nominal trajectory (to be cleared over the whole encounter horizon)."""
+        on the nominal trajectory (to be cleared over the whole encounter horizon); ``crewed``:
+        the crewed ones among them and their encounters (None: no rules-of-the-air tier)."""
         s0, y0 = frame.project(own.pos_ned)
         h0 = own.alt_m - float(frame.alt_at(s0))
         H, H2 = self.horizon_s, self.encounter_horizon_s
@@ -510,7 +550,7 @@ class OptimalPlanner:
         pen = self.cfg.planner.side_change_penalty * D
         extra_lat, extra_alt = self._plan_offsets(frame)
         keys = ta.keys[side_idx]
-        stages = []  # (cands, batch, clr, cost, clear, reverses, lateral, vertical, lasting, segs, resolves)
+        stages: list[_Stage] = []
         total = 0
         for chains in (False, True):
             cands = self._candidates(frame, s0, y0, h0, v, s_conf_end, chains, self._v_force, extra_lat, extra_alt)
@@ -536,45 +576,68 @@ class OptimalPlanner:
                 lateral[ck], vertical[ck], _ = pass_sides(segs.take(ck), ta.pos[side_idx], ta.vel[side_idx])
                 if self.sides:
                     reverses[ck] = self.sides.reversals(keys, lateral[ck], vertical[ck])
-            stages.append((cands, batch, clr, cost, clear, reverses, lateral, vertical, lasting, segs, resolves))
+            complying = self._complying(own, ta, segs, clear | lasting, crewed)
+            stages.append(_Stage(cands=cands, batch=batch, clr=clr, cost=cost, clear=clear, reverses=reverses,
+                                 lateral=lateral, vertical=vertical, lasting=lasting, segs=segs, resolves=resolves,
+                                 complying=complying))
             if (resolves & ~reverses).any():
                 break  # a side-keeping candidate that resolves the threats: no chains needed
         self.last_candidates = total
         if not stages:
             return None
 
-        def choice(st, k: int, feasible: bool) -> _Choice:  # noqa: ANN001
-            cands, batch, clr, _, clear, reverses, lateral, vertical, _, segs, _ = st
-            wps, rej = batch.waypoints(k), int(batch.rejoin[k])
-            if not clear[k] and side_idx.size:
-                lat_k, vert_k, _ = pass_sides(segs.take(np.array([k])), ta.pos[side_idx], ta.vel[side_idx])
+        def choice(st: _Stage, k: int, feasible: bool) -> _Choice:
+            lateral, vertical = st.lateral, st.vertical
+            wps, rej = st.batch.waypoints(k), int(st.batch.rejoin[k])
+            if not st.clear[k] and side_idx.size:
+                lat_k, vert_k, _ = pass_sides(st.segs.take(np.array([k])), ta.pos[side_idx], ta.vel[side_idx])
                 lateral, vertical = lateral.copy(), vertical.copy()
                 lateral[k], vertical[k] = lat_k[0], vert_k[0]
-            return _Choice(cand=cands[k], wps=wps, rejoin=rej, min_sep_m=float(clr.min_sep_m[k]),
-                           min_margin_m=float(clr.min_margin_m[k]), feasible=feasible, reverses=bool(reverses[k]),
+            return _Choice(cand=st.cands[k], wps=wps, rejoin=rej, min_sep_m=float(st.clr.min_sep_m[k]),
+                           min_margin_m=float(st.clr.min_margin_m[k]), feasible=feasible, reverses=bool(st.reverses[k]),
                            lateral_m=lateral[k], vertical_m=vertical[k])
 
         # preference tiers, all clear within H: resolves the threats over the encounter horizon,
-        # then keeps every remembered side, then lasts (commit margin) past the guard
-        tiers = [(r, k, la) for r in (True, False) for k in (True, False) for la in (True, False)]
-        for resolves, keep_sides, lasts in tiers:
+        # then keeps every remembered side, then (crewed threats only) complies with the rules
+        # of the air, then lasts (commit margin) past the guard
+        rules = (True, False) if crewed is not None else (False,)
+        tiers = [(r, k, c, la) for r in (True, False) for k in (True, False) for c in rules for la in (True, False)]
+        for resolves, keep_sides, complies, lasts in tiers:
             best = None
             for st in stages:
-                ok = (st[8] if lasts else st[4]) & (~st[5] if keep_sides else True) & (st[10] if resolves else True)
+                ok = (st.lasting if lasts else st.clear) & (~st.reverses if keep_sides else True) \
+                    & (st.resolves if resolves else True) & (st.complying if complies else True)
                 if ok.any():
-                    k = int(np.flatnonzero(ok)[np.argmin(st[3][ok])])
-                    if best is None or st[3][k] < best[0]:
-                        best = (float(st[3][k]), st, k)
+                    k = int(np.flatnonzero(ok)[np.argmin(st.cost[ok])])
+                    if best is None or st.cost[k] < best[0]:
+                        best = (float(st.cost[k]), st, k)
             if best is not None:
                 return choice(best[1], best[2], True)
         # nothing clear: maximise the minimum margin (safety first, sides aside)
         fallback = None
         for st in stages:
-            clr, cost = st[2], st[3]
-            k = int(np.argmax(clr.min_margin_m - 1e-6 * cost))
-            if fallback is None or clr.min_margin_m[k] > fallback[0]:
-                fallback = (float(clr.min_margin_m[k]), st, k)
+            k = int(np.argmax(st.clr.min_margin_m - 1e-6 * st.cost))
+            if fallback is None or st.clr.min_margin_m[k] > fallback[0]:
+                fallback = (float(st.clr.min_margin_m[k]), st, k)
         return choice(fallback[1], fallback[2], False)
+
+    def _complying(
+        self, own: OwnState, ta: TrackArrays, segs, candidates: NDArray[np.bool_], crewed: _CrewedThreats | None,  # noqa: ANN001
+    ) -> NDArray[np.bool_]:
+        """``(K,)``: which of the ``candidates`` (mask over the stage's ``K``) pass every crewed
+        threat as the rules of the air prefer (:func:`rules_of_air.complies`); False for the
+        others. All True without crewed threats (the tier then changes nothing)."""
+        K = candidates.shape[0]
+        if crewed is None:
+            return np.ones(K, bool)
+        out = np.zeros(K, bool)
+        ck = np.flatnonzero(candidates)
+        if ck.size:
+            idx = crewed.idx
+            lat, vert, t_ca = pass_sides(segs.take(ck), ta.pos[idx], ta.vel[idx])
+            out[ck] = complies(lat, vert, t_ca, crewed.encounters, ta.pos[idx], ta.vel[idx], float(own.pos_ned[2]),
+                               min_lateral_m=self.sides.min_lateral_m, level_band_m=self.cfg.planner.rules_of_air.level_band_m)
+        return out
 
     # ---------------------------------------------------------------- decision cycle
     def decide(self, *, now: float, own: OwnState, tracks, route: RouteContext) -> Decision:  # noqa: ANN001
@@ -589,7 +652,7 @@ class OptimalPlanner:
         frame = RouteFrame(route)
         s0, y0 = frame.project(own.pos_ned)
         h0 = own.alt_m - float(frame.alt_at(s0))
-        self._expire_sides(own, frame, ta)
+        self._expire_encounters(own, frame, ta)
 
         # the nominal trajectory: back onto the route now, then the route
         nominal_wps = self._knots_to_wps(frame, self._nominal_knots(s0, y0, h0, v))
@@ -663,10 +726,11 @@ class OptimalPlanner:
         return replace(self.plan, waypoints=self.plan.waypoints[self.plan_next :])
 
     def reset(self) -> None:
-        """Forget the active plan and the remembered sides (see
+        """Forget the active plan, the remembered sides and encounter classes (see
         :meth:`companion.planner.Planner.reset`)."""
         self._end_plan()
         self.sides.clear()
+        self.encounters.clear()
 
     def _end_plan(self) -> None:
         """The plan ends (restore or reset). Remembered sides stay until each threat is passed:
@@ -678,27 +742,52 @@ class OptimalPlanner:
             return np.zeros(0, np.int64)
         return np.flatnonzero(np.isin(ta.keys, np.array(sorted(self.sides.keys()), np.int64)))
 
-    def _expire_sides(self, own: OwnState, frame: RouteFrame, ta: TrackArrays) -> None:
-        """End the encounter with remembered threats that are gone (dropped or out of reach) or
-        passed: farther than the inflated volume and behind both on our velocity and on the
-        route's direction (so that a turn away during the detour does not count as passed)."""
-        if not self.sides:
+    def _expire_encounters(self, own: OwnState, frame: RouteFrame, ta: TrackArrays) -> None:
+        """End the encounter with remembered threats (pass sides, rules-of-the-air classes) that
+        are gone (dropped or out of reach) or passed: farther than the inflated volume and behind
+        both on our velocity and on the route's direction (so that a turn away during the detour
+        does not count as passed)."""
+        remembered = self.sides.keys() | self.encounters.keys()
+        if not remembered:
             return
         present = set(ta.keys.tolist()) if len(ta) else set()
-        self.sides.forget(self.sides.keys() - present)
-        idx = self._memory_indices(ta)
+        done = remembered - present
+        idx = np.flatnonzero(np.isin(ta.keys, np.array(sorted(remembered), np.int64))) if len(ta) else np.zeros(0, np.int64)
+        if idx.size:
+            s0, _ = frame.project(own.pos_ned)
+            leg = int(frame.leg_index(s0))
+            speed = max(math.hypot(own.vel_ned[0], own.vel_ned[1]), self.limits.cruise_speed_mps)
+            v_route = np.array([frame.dir[leg, 0] * speed, frame.dir[leg, 1] * speed, 0.0])
+            pos, vel = ta.pos[idx], ta.vel[idx]
+            a = closest_approach(own.pos_ned, own.vel_ned, pos, vel)
+            b = closest_approach(own.pos_ned, v_route, pos, vel)
+            far = a.range_m > self.volume.bounding_radius_m + self.cfg.planner.margin_m + ta.inflate[idx]
+            passed = far & (a.diverging | (a.t_cpa_s <= 0.0)) & (b.diverging | (b.t_cpa_s <= 0.0))
+            done |= set(ta.keys[idx][passed].tolist())
+        self.sides.forget(done)
+        for key in done:
+            self.encounters.pop(key, None)
+
+    def _crewed_threats(self, own: OwnState, route: RouteContext, ta: TrackArrays,
+                        conflicting: NDArray[np.int64]) -> _CrewedThreats | None:
+        """The crewed tracks among ``conflicting`` (indices into ``ta``) and their encounter
+        classes: remembered for the encounter, else classified from the geometry now (our
+        course and speed, their velocity and relative position). None: none crewed, or the
+        rules are disabled."""
+        roa = self.cfg.planner.rules_of_air
+        if not roa.enabled or conflicting.size == 0:
+            return None
+        idx = conflicting[crewed_mask(ta.emitter_type[conflicting], ta.is_radar[conflicting], roa)]
         if idx.size == 0:
-            return
-        s0, _ = frame.project(own.pos_ned)
-        leg = int(frame.leg_index(s0))
-        speed = max(math.hypot(own.vel_ned[0], own.vel_ned[1]), self.limits.cruise_speed_mps)
-        v_route = np.array([frame.dir[leg, 0] * speed, frame.dir[leg, 1] * speed, 0.0])
-        pos, vel = ta.pos[idx], ta.vel[idx]
-        a = closest_approach(own.pos_ned, own.vel_ned, pos, vel)
-        b = closest_approach(own.pos_ned, v_route, pos, vel)
-        far = a.range_m > self.volume.bounding_radius_m + self.cfg.planner.margin_m + ta.inflate[idx]
-        passed = far & (a.diverging | (a.t_cpa_s <= 0.0)) & (b.diverging | (b.t_cpa_s <= 0.0))
-        self.sides.forget(set(ta.keys[idx][passed].tolist()))
+            return None
+        keys = ta.keys[idx].tolist()
+        new = [i for i, key in zip(idx.tolist(), keys) if key not in self.encounters]
+        if new:
+            course, speed = own_course(own, route, self.limits)
+            rel = ta.pos[new] - own.pos_ned
+            for i, enc in zip(new, classify(course, speed, rel, ta.vel[new], roa)):
+                self.encounters[int(ta.keys[i])] = enc
+        return _CrewedThreats(idx=idx.astype(np.int64), encounters=[self.encounters[key] for key in keys])
 
     def _plan_tracks_diverging(self, own: OwnState, ta: TrackArrays) -> bool:
         if not self.plan_tracks or len(ta) == 0:
@@ -725,7 +814,8 @@ class OptimalPlanner:
         # pass sides matter for the tracks remembered and the most imminent ones this plan is for
         imminent = conflicting[np.argsort(nominal_entry[conflicting])][:self.cfg.planner.max_side_tracks]
         side_idx = np.union1d(self._memory_indices(ta), imminent).astype(np.int64)
-        found = self._search(own, route, frame, ta, v, s_conf_end, side_idx, conflicting.astype(np.int64))
+        crewed = self._crewed_threats(own, route, ta, conflicting.astype(np.int64))
+        found = self._search(own, route, frame, ta, v, s_conf_end, side_idx, conflicting.astype(np.int64), crewed)
         if found is None:
             return Decision(action="keep" if self.plan else "none", plan=self.plan, threats=threats, level=ThreatLevel.WARNING)
         if not found.feasible:
