@@ -84,11 +84,8 @@ class TrackArrays:
         self.vel = np.asarray(tracks.vel_ned, float).reshape(-1, 3)[sel]
         self.sigma = np.asarray(tracks.sigma_m, float)[sel]
         self.stationary = np.asarray(tracks.stationary)[sel]
-        # ADSB_EMITTER_TYPE per track, -1 for radar and unknown (a duck-typed track set without
-        # the field: all unknown)
-        emitter = getattr(tracks, "emitter_type", None)
-        self.emitter_type = (np.full(self.ids.shape[0], -1, np.int16) if emitter is None
-                             else np.asarray(emitter)[sel])
+        # ADSB_EMITTER_TYPE per track (tracking.NO_EMITTER_TYPE for radar and unknown)
+        self.emitter_type = np.asarray(tracks.emitter_type)[sel]
         self.inflate = sigma_factor * self.sigma
         # ADS-B and radar id spaces are separate: one key per (id, sensor)
         self.keys = self.ids.astype(np.int64) * 2 + self.is_radar.astype(np.int64)

@@ -53,10 +53,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from companion.config import RulesOfAirConfig
+from companion.core.tracking import NO_EMITTER_TYPE
 
 #: ADSB_EMITTER_TYPE values that say nothing about the aircraft: NO_INFO, the unassigned
-#: values; and -1, the tracker's "no type reported" (``TrackSet.emitter_type``).
-UNKNOWN_EMITTER_TYPES = (-1, 0, 8, 13, 16)
+#: values; and the tracker's "no type reported" (``TrackSet.emitter_type``).
+UNKNOWN_EMITTER_TYPES = (NO_EMITTER_TYPE, 0, 8, 13, 16)
 #: Below this horizontal speed (m/s) a crewed track has no course to classify against.
 MIN_TRACK_SPEED_MPS = 2.0
 #: Within this angle (radians) of dead ahead or dead astern the side an intruder is on is

@@ -267,7 +267,7 @@ class _View:
 
     def __init__(self, ta: TrackArrays) -> None:
         self.ids, self.is_radar, self.pos_ned, self.vel_ned = ta.ids, ta.is_radar, ta.pos, ta.vel
-        self.sigma_m, self.stationary = ta.sigma, ta.stationary
+        self.sigma_m, self.stationary, self.emitter_type = ta.sigma, ta.stationary, ta.emitter_type
 
 
 def ta_source(ta: TrackArrays) -> _View:
