@@ -658,7 +658,7 @@ def _entry_exit_compiled(
         float(volume.horizontal_extent_m), float(volume.vertical_extent_m),
         _c_array(t_max_s) if per_t else _NO_ARRAY, 0.0 if per_t else float(t_max_s), per_t,  # type: ignore[arg-type]
         _c_array(inflate_m) if per_u else _NO_ARRAY, 0.0 if per_u else float(inflate_m), per_u,  # type: ignore[arg-type]
-        _CHUNK, out, _kernel_scratch(m),
+        _CHUNK, out, _kernel_scratch(kernel, m),
     )
     if not ok:
         _raise_non_finite(named)
@@ -673,21 +673,25 @@ def _flat(a: NDArray[np.float64], full: tuple[int, ...], flat: tuple[int, ...]) 
     return np.broadcast_to(a, full).reshape(flat)
 
 
-# The kernels' (2, m) scratch block (r2 and tq for the finiteness test) comes from a per-thread
-# buffer reused from call to call, for the reason given at _POOL_MAX; problems above this many
-# elements get a fresh one. Never part of a result.
+# The kernels' scratch block (the relative rows and the finiteness test's operands; see
+# detection_kernel.SCRATCH_ROWS) comes from a per-thread buffer reused from call to call, for
+# the reason given at _POOL_MAX; problems above this many elements get a fresh one. Never part
+# of a result.
 _KERNEL_SCRATCH_MAX = 1 << 18
 
 
-def _kernel_scratch(m: int) -> NDArray[np.float64]:
-    """A C-contiguous ``(2, m)`` float64 work block for one kernel call (contents undefined)."""
+def _kernel_scratch(kernel: ModuleType, m: int) -> NDArray[np.float64]:
+    """A C-contiguous ``(kernel.SCRATCH_ROWS, m)`` float64 work block for one kernel call
+    (contents undefined)."""
+    rows = int(kernel.SCRATCH_ROWS)
     if m > _KERNEL_SCRATCH_MAX:
-        return np.empty((2, m))
+        return np.empty((rows, m))
     buf = getattr(_local, "kernel_scratch", None)
-    if buf is None or buf.shape[0] < 2 * m:
-        buf = np.empty(max(2 * m, 2048, 0 if buf is None else min(2 * buf.shape[0], 2 * _KERNEL_SCRATCH_MAX)))
+    if buf is None or buf.shape[0] < rows * m:
+        grown = 0 if buf is None else min(2 * buf.shape[0], rows * _KERNEL_SCRATCH_MAX)
+        buf = np.empty(max(rows * m, rows * 1024, grown))
         _local.kernel_scratch = buf
-    return buf[: 2 * m].reshape(2, m)
+    return buf[: rows * m].reshape(rows, m)
 
 
 # Stand-in for a per-element argument given as one number (the kernel then reads the number and
@@ -828,7 +832,7 @@ def closest_approach(
         out = np.empty((kernel.ROWS, n))
         flags = np.empty((1, n), dtype=bool)
         if not kernel.cpa_kernel(_c_array(own_p), _c_array(own_v), _c_array(pos), _c_array(vel), out,
-                                 _kernel_scratch(n), flags):
+                                 _kernel_scratch(kernel, n), flags):
             _raise_non_finite({"pos_ned": pos, "vel_ned": vel})
         return _cpa_record(out, flags[0])
     r, v, w = _relative(own_p, own_v, pos, vel)
@@ -924,7 +928,7 @@ def _detect_compiled(
         _c_array(own_p), _c_array(own_v), _c_array(pos), _c_array(vel), _kind_code(kernel, volume),
         float(volume.horizontal_extent_m), float(volume.vertical_extent_m), lookahead,
         _c_array(inflate) if per_track else _NO_ARRAY, 0.0 if per_track else inflate, per_track,  # type: ignore[arg-type]
-        out, _kernel_scratch(n), flags,
+        out, _kernel_scratch(kernel, n), flags,
     )
     if not ok:
         _raise_non_finite({"pos_ned": pos, "vel_ned": vel})

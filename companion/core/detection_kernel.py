@@ -1,4 +1,4 @@
-"""Compiled (numba) kernels for :mod:`companion.core.detection`: one fused loop per call.
+"""Compiled (numba) kernels for :mod:`companion.core.detection`: vectorised loops over the tracks.
 
 This module imports numba at the top and is therefore only imported by
 :mod:`companion.core.detection` when numba is installed and selected (environment variable
@@ -22,19 +22,25 @@ same operations on the same operands in the same order, so every result is the s
   which can also trip on finite values whose sum overflows; :func:`_pairwise_sum` is numpy's
   pairwise summation for float64, so that test trips on exactly the same inputs.
 
-Compile cost: the first call in a fresh environment compiles the three kernels: measured 7 s
-wall (new process, import of numba included) on the 2-core development VM under load, and
-``python -m bench.detect`` (full run) measures it again. ``cache=True`` stores the machine code
+Compile cost: the first call in a fresh environment compiles the three kernels: measured 14 s
+wall (new process, import of numba included, empty cache) on the 2-core development VM at load
+1.8, and ``python -m bench.detect`` (full run) measures it again. ``cache=True`` stores the machine code
 under ``__pycache__`` (or numba's user cache directory when that is not writable; it is keyed
 by this file, so editing it recompiles), after which a new process imports numba and loads the
 kernels in about 0.7 s. :func:`companion.core.detection.warm_up` does either at service
 start, so that no live call pays it. Each kernel is compiled for one argument signature (the
 callers normalise layouts, dtypes and scalars), so no later call triggers another compilation.
 
-Speed: the loops are scalar (LLVM does not vectorise them: too many output rows for its
-runtime alias checks); at 10,000 tracks the cost is bound by the divisions and square roots
-(a cylinder needs three and four per track, a sphere one and four): measured about 2.5x
-(sphere) and 3.3x (cylinder) the one-dot-product floor.
+Speed: each kernel first copies the relative positions and velocities into component-major
+rows of its scratch block, then runs loops whose operands are all unit-stride rows and whose
+branches are all selects, so that LLVM vectorises them (AVX2 on the development VM: four
+tracks per instruction, divisions and square roots included; the same IEEE operations, so the
+same bits). The CPA and the entry/exit run as two passes over the rows, because one fused loop
+touches more arrays than LLVM's runtime alias checks allow for and stayed scalar. Measured at
+10,000 tracks: 1.5x the one-dot-product floor for sphere and cylinder (the scalar loops of
+before: 2.9x and 3.2x). Each loop is specialised on the volume kind only (a scalar inflation or
+look-ahead is spread over a scratch row instead of a second specialisation), which keeps the
+first compilation (below) within a few seconds per kernel.
 """
 
 from __future__ import annotations
@@ -46,7 +52,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
-    "KIND_CYLINDER", "KIND_SPHERE", "KIND_SPHEROID", "ROWS", "cache_misses", "conflicts_kernel", "cpa_kernel",
+    "KIND_CYLINDER", "KIND_SPHERE", "KIND_SPHEROID", "ROWS", "SCRATCH_ROWS", "cache_misses", "conflicts_kernel", "cpa_kernel",
     "entry_exit_kernel",
 ]
 
@@ -55,11 +61,15 @@ KIND_SPHERE = 0  # sphere, equal margins: one quadratic in the plain 3-D Gram te
 KIND_SPHEROID = 1  # sphere with unequal margins: down axis scaled by a/b, then one quadratic
 KIND_CYLINDER = 2  # horizontal disc (quadratic) intersected with the vertical slab (linear)
 
-# Rows of the detection result block, as in detection.py. Every kernel also takes a (2, n)
-# ``scratch`` block (the caller may reuse it between calls) for r2 and tq, the operands of the
-# finiteness test.
+# Rows of the detection result block, as in detection.py.
 _RANGE, _D, _HCPA, _TCPA, _VCPA, _ENTRY, _EXIT, _MISS = 0, 1, 2, 3, 4, 5, 6, 7
 ROWS = 10  # rows of the result block conflicts_kernel and cpa_kernel write
+# Rows of the ``scratch`` block every kernel takes (contents undefined on entry; the caller may
+# reuse it between calls): the relative position and velocity, component-major, then r2 and
+# tq, the operands of the finiteness test, then a scalar inflation and look-ahead spread over a
+# row (see _filled).
+_R0, _R1, _RZ, _V0, _V1, _VZ, _R2, _TQ, _U, _TM = range(10)
+SCRATCH_ROWS = 10
 
 _jit = numba.njit(cache=True, error_model="numpy")  # no fastmath: see the module docstring
 # per-element helpers, inlined into the kernels' loops at numba-IR level
@@ -185,9 +195,8 @@ def _interval(
     """detection._intervals for one element: ``(t_entry, t_exit, inside, threat)`` of
     ``R + V t`` in the volume (extents ``a`` horizontal, ``b`` vertical, metres) within
     ``[0, t_max]`` (seconds). ``rh2``/``vh2``/``rvh``: horizontal Gram terms; ``r2``,
-    ``ninv``, ``tq``: the 3-D ones after :func:`_inverse_rate`. (``kind`` is the same for
-    every element of a call: a perfectly predicted branch. Specialising the loop per kind was
-    measured: no faster, and three times the compile time.)"""
+    ``ninv``, ``tq``: the 3-D ones after :func:`_inverse_rate`. (Every caller passes ``kind``
+    as a constant, so the branches on it fold away and the loop stays vectorisable.)"""
     if kind == KIND_SPHERE:
         c = r2 - a * a
         inside = c < 0.0
@@ -226,54 +235,97 @@ def _interval(
 
 
 @_inline
-def _cpa_row(
-    i: int, own_p: NDArray[np.float64], own_v: NDArray[np.float64], pos: NDArray[np.float64],
-    vel: NDArray[np.float64], out: NDArray[np.float64], scratch: NDArray[np.float64], flags: NDArray[np.bool_],
-) -> tuple[float, float, float, float, float, float, float, float]:
-    """Track ``i``'s CPA (detection._gram and detection._cpa per element) into column ``i`` of
-    ``out`` (rows _RANGE ... _MISS + 2), ``scratch`` (r2, tq) and ``flags[0]`` (diverging).
-    Returns ``(rz, vz, rh2, vh2, rvh, r2, ninv, tq)`` for :func:`_interval`."""
-    r0 = pos[i, 0] - own_p[0]
-    r1 = pos[i, 1] - own_p[1]
-    rz = pos[i, 2] - own_p[2]
-    v0 = vel[i, 0] - own_v[0]
-    v1 = vel[i, 1] - own_v[1]
-    vz = vel[i, 2] - own_v[2]
-    rh2, vh2, rvh, r2, rv, ninv, tq = _gram_row(r0, r1, rz, v0, v1, vz)
-    scratch[0, i] = r2
-    scratch[1, i] = tq
-    t = _np_max(tq, 0.0)
-    m0 = v0 * t + r0
-    m1 = v1 * t + r1
-    m2 = vz * t + rz
-    hm = (0.0 + m0 * m0) + m1 * m1
-    out[_RANGE, i] = math.sqrt(r2)
-    out[_D, i] = math.sqrt(m2 * m2 + hm)
-    out[_HCPA, i] = math.sqrt(hm)
-    out[_TCPA, i] = t
-    out[_VCPA, i] = abs(m2)
-    out[_MISS, i] = m0
-    out[_MISS + 1, i] = m1
-    out[_MISS + 2, i] = m2
-    flags[0, i] = rv > 0.0
-    return rz, vz, rh2, vh2, rvh, r2, ninv, tq
+def _filled(row: NDArray[np.float64], value: float) -> NDArray[np.float64]:
+    """``row`` (a row of the scratch block, one element per track) set to ``value``, returned."""
+    row[:] = value
+    return row
 
 
 @_inline
-def _conflict_row(
-    i: int, kind: int, own_p: NDArray[np.float64], own_v: NDArray[np.float64], pos: NDArray[np.float64],
-    vel: NDArray[np.float64], h_ext: float, v_ext: float, t_max: float, inflate: NDArray[np.float64],
-    inflate_all: float, per_track: bool, out: NDArray[np.float64], scratch: NDArray[np.float64],
-    flags: NDArray[np.bool_],
+def _relative(
+    n: int, own_p: NDArray[np.float64], own_v: NDArray[np.float64], pos: NDArray[np.float64],
+    vel: NDArray[np.float64], scratch: NDArray[np.float64],
 ) -> None:
-    """Track ``i`` of :func:`conflicts_kernel`."""
-    rz, vz, rh2, vh2, rvh, r2, ninv, tq = _cpa_row(i, own_p, own_v, pos, vel, out, scratch, flags)
-    u = inflate[i] if per_track else inflate_all
-    te, tx, inside, threat = _interval(kind, rz, vz, rh2, vh2, rvh, r2, ninv, tq, h_ext + u, v_ext + u, t_max)
-    out[_ENTRY, i] = te
-    out[_EXIT, i] = tx
-    flags[1, i] = inside
-    flags[2, i] = threat
+    """Rows _R0 ... _VZ of ``scratch``: track minus ownship, component-major. A separate pass
+    because the vectorised loops need unit-stride operands: reading the ``(n, 3)`` rows
+    directly makes LLVM gather three strided streams per array, which cost more than this copy
+    (measured 160 us against 70 us for the whole CPA at 10,000 tracks)."""
+    p0, p1, p2 = own_p[0], own_p[1], own_p[2]
+    w0, w1, w2 = own_v[0], own_v[1], own_v[2]
+    r0, r1, rz = scratch[_R0], scratch[_R1], scratch[_RZ]
+    v0, v1, vz = scratch[_V0], scratch[_V1], scratch[_VZ]
+    for i in range(n):
+        r0[i] = pos[i, 0] - p0
+        r1[i] = pos[i, 1] - p1
+        rz[i] = pos[i, 2] - p2
+        v0[i] = vel[i, 0] - w0
+        v1[i] = vel[i, 1] - w1
+        vz[i] = vel[i, 2] - w2
+
+
+@_inline
+def _cpa_loop(n: int, out: NDArray[np.float64], scratch: NDArray[np.float64], flags: NDArray[np.bool_]) -> None:
+    """CPA (detection._gram and detection._cpa per element) of every track into rows _RANGE
+    ... _MISS + 2 of ``out`` and ``flags[0]`` (diverging), from the relative rows of
+    ``scratch``; also writes its rows _R2, _TQ (the finiteness test's operands).
+
+    Every operand is a unit-stride row and every branch of the body is a select, so LLVM
+    vectorises the loop (AVX2: four tracks per instruction, divisions and square roots
+    included)."""
+    r0a, r1a, rza = scratch[_R0], scratch[_R1], scratch[_RZ]
+    v0a, v1a, vza = scratch[_V0], scratch[_V1], scratch[_VZ]
+    r2o, tqo = scratch[_R2], scratch[_TQ]
+    o_range, o_d, o_h, o_t, o_v = out[_RANGE], out[_D], out[_HCPA], out[_TCPA], out[_VCPA]
+    o_m0, o_m1, o_m2 = out[_MISS], out[_MISS + 1], out[_MISS + 2]
+    f_div = flags[0]
+    for i in range(n):
+        r0, r1, rz = r0a[i], r1a[i], rza[i]
+        v0, v1, vz = v0a[i], v1a[i], vza[i]
+        _, _, _, r2, rv, _, tq = _gram_row(r0, r1, rz, v0, v1, vz)
+        r2o[i] = r2
+        tqo[i] = tq
+        t = _np_max(tq, 0.0)
+        m0 = v0 * t + r0
+        m1 = v1 * t + r1
+        m2 = vz * t + rz
+        hm = (0.0 + m0 * m0) + m1 * m1
+        o_range[i] = math.sqrt(r2)
+        o_d[i] = math.sqrt(m2 * m2 + hm)
+        o_h[i] = math.sqrt(hm)
+        o_t[i] = t
+        o_v[i] = abs(m2)
+        o_m0[i] = m0
+        o_m1[i] = m1
+        o_m2[i] = m2
+        f_div[i] = rv > 0.0
+
+
+@_inline
+def _conflict_loop(
+    n: int, kind: int, h_ext: float, v_ext: float, t_max: float, inflate: NDArray[np.float64],
+    out: NDArray[np.float64], scratch: NDArray[np.float64], flags: NDArray[np.bool_],
+) -> None:
+    """Entry/exit of every track (rows _ENTRY, _EXIT of ``out``; ``flags[1]`` inside,
+    ``flags[2]`` threat) from the relative rows of ``scratch``; ``inflate``: (n,) metres.
+
+    A second pass after :func:`_cpa_loop` rather than the same loop: together they touch 24
+    rows, more than LLVM's runtime alias checks allow for, and the fused loop stayed scalar
+    (measured: twice the time of the two passes). The Gram terms are recomputed here, the same
+    operations on the same operands, so the same bits. ``kind`` is a constant at every call.
+    A scalar inflation comes as a filled row (:func:`_filled`): one more stream is cheaper than
+    a second specialisation of every loop (compile time)."""
+    r0a, r1a, rza = scratch[_R0], scratch[_R1], scratch[_RZ]
+    v0a, v1a, vza = scratch[_V0], scratch[_V1], scratch[_VZ]
+    o_en, o_ex, f_in, f_thr = out[_ENTRY], out[_EXIT], flags[1], flags[2]
+    for i in range(n):
+        rz, vz = rza[i], vza[i]
+        rh2, vh2, rvh, r2, _, ninv, tq = _gram_row(r0a[i], r1a[i], rz, v0a[i], v1a[i], vz)
+        u = inflate[i]
+        te, tx, inside, threat = _interval(kind, rz, vz, rh2, vh2, rvh, r2, ninv, tq, h_ext + u, v_ext + u, t_max)
+        o_en[i] = te
+        o_ex[i] = tx
+        f_in[i] = inside
+        f_thr[i] = threat
 
 
 @_jit
@@ -285,9 +337,9 @@ def cpa_kernel(
     :func:`conflicts_kernel`; ``flags``: (1, n) bool, diverging. Rows _ENTRY and _EXIT of
     ``out`` are left unwritten. Returns False if the finiteness test fails."""
     n = pos.shape[0]
-    for i in range(n):
-        _cpa_row(i, own_p, own_v, pos, vel, out, scratch, flags)
-    return math.isfinite(_pairwise_sum(scratch[0], 0, n) + _pairwise_sum(scratch[1], 0, n))
+    _relative(n, own_p, own_v, pos, vel, scratch)
+    _cpa_loop(n, out, scratch, flags)
+    return math.isfinite(_pairwise_sum(scratch[_R2], 0, n) + _pairwise_sum(scratch[_TQ], 0, n))
 
 
 @_jit
@@ -302,38 +354,46 @@ def conflicts_kernel(
     ``own_p``/``own_v``: (3,); ``pos``/``vel``: (n, 3) NED metres and m/s; ``kind``: a
     ``KIND_*`` code; ``h_ext``/``v_ext``: the volume's extents (m); ``t_max``: look-ahead (s);
     ``inflate``: (n,) metres if ``per_track``, else ignored and ``inflate_all`` (m) used for
-    every track. Writes ``out`` ((ROWS, n) float64, the rows named above), ``scratch`` ((2, n)
-    float64) and ``flags`` ((3, n) bool: diverging, inside, threat). Returns False if the numpy path's finiteness test fails
-    (the caller raises); the outputs are then garbage.
+    every track. Writes ``out`` ((ROWS, n) float64, the rows named above), ``scratch``
+    ((SCRATCH_ROWS, n) float64, contents undefined on entry) and ``flags`` ((3, n) bool:
+    diverging, inside, threat). Returns False if the numpy path's finiteness test fails (the
+    caller raises); the outputs are then garbage.
     """
     n = pos.shape[0]
-    for i in range(n):
-        _conflict_row(i, kind, own_p, own_v, pos, vel, h_ext, v_ext, t_max, inflate, inflate_all, per_track, out,
-                      scratch, flags)
-    return math.isfinite(_pairwise_sum(scratch[0], 0, n) + _pairwise_sum(scratch[1], 0, n))
+    _relative(n, own_p, own_v, pos, vel, scratch)
+    _cpa_loop(n, out, scratch, flags)
+    u = inflate if per_track else _filled(scratch[_U], inflate_all)
+    # One loop per volume kind, the kind a constant in each, so that each loop is branch-free.
+    if kind == KIND_SPHERE:
+        _conflict_loop(n, KIND_SPHERE, h_ext, v_ext, t_max, u, out, scratch, flags)
+    elif kind == KIND_SPHEROID:
+        _conflict_loop(n, KIND_SPHEROID, h_ext, v_ext, t_max, u, out, scratch, flags)
+    else:
+        _conflict_loop(n, KIND_CYLINDER, h_ext, v_ext, t_max, u, out, scratch, flags)
+    return math.isfinite(_pairwise_sum(scratch[_R2], 0, n) + _pairwise_sum(scratch[_TQ], 0, n))
 
 
 @_inline
-def _entry_exit_row(
-    i: int, kind: int, rel_pos: NDArray[np.float64], rel_vel: NDArray[np.float64], by_row: bool, h_ext: float,
-    v_ext: float, t_max: NDArray[np.float64], t_max_all: float, per_t: bool, inflate: NDArray[np.float64],
-    inflate_all: float, per_u: bool, out: NDArray[np.float64], scratch: NDArray[np.float64],
+def _entry_exit_loop(
+    m: int, kind: int, h_ext: float, v_ext: float, t_max: NDArray[np.float64], inflate: NDArray[np.float64],
+    out: NDArray[np.float64], scratch: NDArray[np.float64],
 ) -> None:
-    """Element ``i`` of :func:`entry_exit_kernel`."""
-    if by_row:
-        r0, r1, rz = rel_pos[i, 0], rel_pos[i, 1], rel_pos[i, 2]
-        v0, v1, vz = rel_vel[i, 0], rel_vel[i, 1], rel_vel[i, 2]
-    else:
-        r0, r1, rz = rel_pos[0, i], rel_pos[1, i], rel_pos[2, i]
-        v0, v1, vz = rel_vel[0, i], rel_vel[1, i], rel_vel[2, i]
-    rh2, vh2, rvh, r2, rv, ninv, tq = _gram_row(r0, r1, rz, v0, v1, vz)
-    scratch[0, i] = r2
-    scratch[1, i] = tq
-    u = inflate[i] if per_u else inflate_all
-    tm = t_max[i] if per_t else t_max_all
-    te, tx, _, _ = _interval(kind, rz, vz, rh2, vh2, rvh, r2, ninv, tq, h_ext + u, v_ext + u, tm)
-    out[0, i] = te
-    out[1, i] = tx
+    """Entry/exit of every element from the relative rows of ``scratch`` into ``out`` (and
+    rows _R2, _TQ of ``scratch``); ``t_max`` (s) and ``inflate`` (m): (m,) rows. Vectorised
+    as :func:`_cpa_loop` is; ``kind`` is a constant at every call."""
+    r0a, r1a, rza = scratch[_R0], scratch[_R1], scratch[_RZ]
+    v0a, v1a, vza = scratch[_V0], scratch[_V1], scratch[_VZ]
+    r2o, tqo = scratch[_R2], scratch[_TQ]
+    o_en, o_ex = out[0], out[1]
+    for i in range(m):
+        rz, vz = rza[i], vza[i]
+        rh2, vh2, rvh, r2, rv, ninv, tq = _gram_row(r0a[i], r1a[i], rz, v0a[i], v1a[i], vz)
+        r2o[i] = r2
+        tqo[i] = tq
+        u = inflate[i]
+        te, tx, _, _ = _interval(kind, rz, vz, rh2, vh2, rvh, r2, ninv, tq, h_ext + u, v_ext + u, t_max[i])
+        o_en[i] = te
+        o_ex[i] = tx
 
 
 @_jit
@@ -347,16 +407,32 @@ def entry_exit_kernel(
     ``rel_pos``/``rel_vel``: metres and m/s, (m, 3) if ``by_row`` else (3, m) component-major;
     ``t_max`` (s) and ``inflate`` (m): (m,) if ``per_t``/``per_u``, else ignored and
     ``t_max_all`` / ``inflate_all`` used for every element. Writes ``out`` ((2, m) float64:
-    entry, exit) and ``scratch`` ((2, m)). Returns False if the numpy path's finiteness test
-    (run per ``chunk`` elements, as it does) fails for any chunk; the outputs are then garbage.
+    entry, exit) and ``scratch`` ((SCRATCH_ROWS, m)). Returns False if the numpy path's
+    finiteness test (run per ``chunk`` elements, as it does) fails for any chunk; the outputs
+    are then garbage.
     """
     m = out.shape[1]
-    for i in range(m):
-        _entry_exit_row(i, kind, rel_pos, rel_vel, by_row, h_ext, v_ext, t_max, t_max_all, per_t, inflate, inflate_all,
-                        per_u, out, scratch)
+    r0, r1, rz = scratch[_R0], scratch[_R1], scratch[_RZ]
+    v0, v1, vz = scratch[_V0], scratch[_V1], scratch[_VZ]
+    if by_row:
+        for i in range(m):
+            r0[i], r1[i], rz[i] = rel_pos[i, 0], rel_pos[i, 1], rel_pos[i, 2]
+            v0[i], v1[i], vz[i] = rel_vel[i, 0], rel_vel[i, 1], rel_vel[i, 2]
+    else:
+        for i in range(m):
+            r0[i], r1[i], rz[i] = rel_pos[0, i], rel_pos[1, i], rel_pos[2, i]
+            v0[i], v1[i], vz[i] = rel_vel[0, i], rel_vel[1, i], rel_vel[2, i]
+    tm = t_max if per_t else _filled(scratch[_TM], t_max_all)
+    u = inflate if per_u else _filled(scratch[_U], inflate_all)
+    if kind == KIND_SPHERE:
+        _entry_exit_loop(m, KIND_SPHERE, h_ext, v_ext, tm, u, out, scratch)
+    elif kind == KIND_SPHEROID:
+        _entry_exit_loop(m, KIND_SPHEROID, h_ext, v_ext, tm, u, out, scratch)
+    else:
+        _entry_exit_loop(m, KIND_CYLINDER, h_ext, v_ext, tm, u, out, scratch)
     for lo in range(0, m, chunk):
         k = min(chunk, m - lo)
-        if not math.isfinite(_pairwise_sum(scratch[0], lo, k) + _pairwise_sum(scratch[1], lo, k)):
+        if not math.isfinite(_pairwise_sum(scratch[_R2], lo, k) + _pairwise_sum(scratch[_TQ], lo, k)):
             return False
     return True
 
