@@ -90,8 +90,14 @@ def _flood(port: int, tracks: int, telemetry_hz: float, duration_s: float, ready
 def run_load(tracks: int = 10000, telemetry_hz: float = 5000.0, duration_s: float = 30.0, *,
              drop_after_s: float = 10.0, verbose: bool = False) -> dict[str, Any]:
     from companion.config import config_from_dict
+    from companion.core.detection import warm_up
     from companion.runtime.service import CompanionService, percentile
     from tests.fakes.vehicle import FakeVehicle
+
+    # As `companion --connect` does before it starts the service: the detection kernels are
+    # compiled or loaded from cache first, so that no decision cycle pays for it (loading alone
+    # took 0.4-1.0 s on a loaded machine, one overrun in a short run).
+    warm_up()
 
     async def go() -> dict[str, Any]:
         tmp = Path(tempfile.mkdtemp(prefix="load-"))

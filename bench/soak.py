@@ -7,9 +7,10 @@ decision cycle time grows.
 The vehicle flies a 6 x 2 km racetrack for the whole run. Every ``--every-s`` (default 20 s)
 a new ADS-B intruder appears 2.5-5 km from where the vehicle will be, converging on that point
 with a random heading offset, speed and altitude offset, and disappears 240 s later (so the
-number of live tracks is stationary, as in a real airspace). Decisions and mission changes
-follow the fast-time harness's model (companion.sim.fastsim: a change takes effect 0.3 s after it
-is decided), driven here step by step so that each window can be measured.
+number of live tracks is stationary, as in a real airspace). The run is the fast-time closed
+loop itself (:func:`companion.sim.fastsim.run_scenario`, the loop every evaluation figure
+comes from: a change takes effect 0.3 s after it is decided), measured through its cycle
+observer, so that the soak measures the loop that is evaluated rather than a copy of it.
 
 Prints one line per window (``--window-s`` of sim time): live tracks, cycle time p50/p99 (ms),
 resident memory (MiB), avoidances, minimum separation; then the growth from the first full
@@ -25,9 +26,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from companion.core.avoidance import AvoidanceCore, MissionChange
 from companion.config import CompanionConfig
-from companion.sim.fastsim import DEFAULT_TRANSFER_DELAY_S, effective_config
+from companion.core.avoidance import AvoidanceCore, CycleResult
+from companion.sim.fastsim import run_scenario
 from sim_vehicle.scenario import scenario_from_dict
 
 ORIGIN = {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_amsl_m": 488.0}
@@ -120,65 +121,44 @@ class Window:
 
 def run_soak(sim_s: float = 3600.0, *, seed: int = 1, every_s: float = 20.0, window_s: float = 300.0,
              verbose: bool = False) -> dict[str, Any]:
-    from sim_vehicle.vehicle_sim import VehicleSim
-
+    """Fly the soak scenario for ``sim_s`` seconds of sim time; windows of ``window_s``."""
     scenario = build_scenario(sim_s, seed, every_s)
-    cfg = effective_config(CompanionConfig(), scenario)
-    sim = VehicleSim(scenario, keep_truth_rows=False)
-    core = AvoidanceCore(cfg, home=scenario.origin)
-    core.set_operator_mission(sim.mission_items())
-    cycle_s = 1.0 / cfg.planner.cycle_hz
-    pending: tuple[float, MissionChange] | None = None
     windows: list[Window] = [Window(t_end_s=window_s)]
-    t = 0.0
-    wall0 = time.perf_counter()
-    while t < sim_s and not sim.completed:
-        sim.step(cycle_s)
-        t += cycle_s
-        if pending is not None and pending[0] <= t + 1e-9:
-            sim.set_mission(list(pending[1].items))
-            sim.set_current(pending[1].current_seq)
-            if pending[1].speed_mps is not None:
-                sim.set_speed(pending[1].speed_mps)
-            core.applied(pending[1], pending[0])
-            pending = None
-        own = sim.own_state()
-        for rep in sim.reports_due():
-            core.on_report(rep, t, own)
-        c0 = time.perf_counter()
-        result = core.cycle(t, own, int(sim.current_seq))
+
+    def observe(t: float, core: AvoidanceCore, result: CycleResult, cycle_s: float) -> None:
         w = windows[-1]
-        w.cycle_s.append(time.perf_counter() - c0)
+        w.cycle_s.append(cycle_s)
         w.tracks_max = max(w.tracks_max, len(core.tracker))
-        if result.change is not None:
-            pending = (t + DEFAULT_TRANSFER_DELAY_S, result.change)
-            if result.change.kind == "avoid":
-                w.avoidances += 1
-        elif pending is not None and core.wanted is None:
-            pending = None
+        if result.change is not None and result.change.kind == "avoid":
+            w.avoidances += 1
         if t >= w.t_end_s:
             w.rss_mib = rss_mib()
             if verbose:
                 print(f"t {t:6.0f} s: tracks {w.tracks_max:3d}  cycle p50 {1e3 * w.p(50):6.2f} ms  "
                       f"p99 {1e3 * w.p(99):6.2f} ms  RSS {w.rss_mib:6.1f} MiB  avoidances {w.avoidances}", flush=True)
             windows.append(Window(t_end_s=w.t_end_s + window_s))
+
+    wall0 = time.perf_counter()
+    res = run_scenario(scenario, CompanionConfig(), record_truth=False, observer=observe)
+    wall_s = time.perf_counter() - wall0
     if not windows[-1].cycle_s:
         windows.pop()
     else:
         windows[-1].rss_mib = rss_mib()
-    summary = sim.summary()
+    summary = res.summary
     full = windows[1:] if len(windows) > 2 else windows  # the first window includes start-up
     first, last = full[0], full[-1]
     return {
-        "sim_s": round(t, 1), "wall_s": round(time.perf_counter() - wall0, 1), "intruders": len(scenario.traffic),
-        "windows": len(windows), "tracks_max": max(w.tracks_max for w in windows),
+        "sim_s": round(float(summary.get("sim_time_s", sim_s)), 1), "wall_s": round(wall_s, 1),
+        "intruders": len(scenario.traffic), "windows": len(windows),
+        "tracks_max": max(w.tracks_max for w in windows),
         "avoidances": sum(w.avoidances for w in windows),
         "min_distance_m": summary.get("min_distance_m"),
         "cycle_p99_first_ms": round(1e3 * first.p(99), 3), "cycle_p99_last_ms": round(1e3 * last.p(99), 3),
         "cycle_p99_max_ms": round(1e3 * max(w.p(99) for w in windows), 3),
         "rss_first_mib": round(first.rss_mib, 1), "rss_last_mib": round(last.rss_mib, 1),
         "rss_growth_mib": round(last.rss_mib - first.rss_mib, 1),
-        "tracker": {k: v for k, v in core.tracker.counters.items() if v},
+        "tracker": {k: v for k, v in summary.get("tracker", {}).items() if v},
     }
 
 

@@ -41,12 +41,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from companion.core.avoidance import AvoidanceCore, MissionChange
+from companion.core.avoidance import AvoidanceCore, CycleResult, MissionChange
 from companion.config import CompanionConfig
 from companion.planner import Decision, Planner
 
@@ -77,6 +79,13 @@ class FastSimResult:
     truth_rows: list[dict[str, Any]]
     events: list[dict[str, Any]]
     decisions: list[tuple[float, Decision]] = field(default_factory=list)
+
+
+#: Called after every decision cycle of a run with ``(now_s, core, result, cycle_wall_s)``: the
+#: sim time, the run's :class:`AvoidanceCore` (read-only by convention), the cycle's result and
+#: the wall-clock seconds ``core.cycle`` took. For harnesses that measure the loop (the soak)
+#: rather than fly a loop of their own.
+CycleObserver = Callable[[float, AvoidanceCore, CycleResult, float], None]
 
 
 def effective_config(cfg: CompanionConfig, scenario: Any) -> CompanionConfig:
@@ -120,7 +129,7 @@ class _Loop:
 
     def __init__(self, scenario: Any, cfg: CompanionConfig, strategy: str | None, *, flavour: str,
                  transfer_delay_s: float, record_truth: bool, planner: Planner | None,
-                 truth_vertical_gates_m: tuple[float, ...] = ()) -> None:
+                 truth_vertical_gates_m: tuple[float, ...] = (), observer: CycleObserver | None = None) -> None:
         from sim_vehicle.vehicle_sim import VehicleSim
 
         self.scenario = scenario
@@ -140,6 +149,7 @@ class _Loop:
         self.decisions: list[tuple[float, Decision]] = []
         self.poly = _route_polyline(scenario)
         self.max_dev = 0.0
+        self.observer = observer
 
     # ------------------------------------------------------------------ mission state
     def apply_pending(self, now: float) -> None:
@@ -163,7 +173,10 @@ class _Loop:
             self.core.on_report(rep, now, own)
         # Completed while flying our avoidance: the operator's mission goes back (as the service does).
         complete = bool(self.sim.completed) and self.core.active is not None
+        t0 = time.perf_counter()
         result = self.core.cycle(now, own, int(self.sim.current_seq), mission_complete=complete)
+        if self.observer is not None:
+            self.observer(now, self.core, result, time.perf_counter() - t0)
         self.events.extend(result.events)
         if result.decision is not None and result.decision.action != "none":
             self.decisions.append((now, result.decision))
@@ -214,6 +227,7 @@ def run_scenario(
     record_truth: bool = True,
     planner: Planner | None = None,
     truth_vertical_gates_m: tuple[float, ...] = (),
+    observer: CycleObserver | None = None,
 ) -> FastSimResult:
     """Fly ``scenario`` (a ``sim_vehicle.scenario.Scenario``) in fast time with the companion's
     core in the loop. ``strategy``: ``seed`` | ``optimal`` | ``none`` (None: the config's).
@@ -224,13 +238,15 @@ def run_scenario(
     ``truth_vertical_gates_m``: adds ``gated_closest_approach`` to the summary (see
     ``sim_vehicle.truth``: the smallest horizontal distance while within each vertical gate,
     which tells whether a cylinder such as the NMAC volume was penetrated).
+    ``observer``: a :data:`CycleObserver` called after every decision cycle (it must not change
+    the core; the run is the same with or without it).
     Deterministic: the same inputs give the same result."""
     if transfer_delay_s < 0 or not math.isfinite(transfer_delay_s):
         raise ValueError(f"transfer_delay_s must be a finite number >= 0, got {transfer_delay_s}")
     loop = _Loop(scenario, cfg or CompanionConfig(), strategy, flavour=flavour,
                  transfer_delay_s=transfer_delay_s, record_truth=record_truth, planner=planner,
-                 truth_vertical_gates_m=tuple(truth_vertical_gates_m))
+                 truth_vertical_gates_m=tuple(truth_vertical_gates_m), observer=observer)
     return loop.run()
 
 
-__all__ = ["DEFAULT_TRANSFER_DELAY_S", "FastSimResult", "effective_config", "run_scenario"]
+__all__ = ["DEFAULT_TRANSFER_DELAY_S", "CycleObserver", "FastSimResult", "effective_config", "run_scenario"]
