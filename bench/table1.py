@@ -20,7 +20,7 @@ from typing import Any
 from bench.evalpool import default_workers, pmap
 from companion.config import ConfigError
 from companion.sim.eval.arena import DEFAULT_ARENA, EXTENDED_ROWS, PAPER_ROWS, load_arena
-from companion.sim.eval.metrics import breakdown_density, table1_row
+from companion.sim.eval.metrics import breakdown_density, oracle_row, table1_row
 from companion.sim.eval.runner import STRATEGIES, run_arena
 
 GOAL_FACTOR = 5.0  # optimal must hold >= 95 % success at least this many times as far as seed
@@ -54,6 +54,7 @@ def run(rows: list[tuple[int, int]], arenas: int, *, arena_path: Path = DEFAULT_
     for rec in records:
         by_row[tuple(rec["row"])].append(rec)  # type: ignore[index]
     table = {r: {s: table1_row(by_row[r], s) for s in strategies} for r in rows}
+    oracle = {r: {s: oracle_row(by_row[r], s) for s in strategies if s != "none"} for r in rows}
     density = {s: breakdown_density(table, s) for s in strategies}
     goal = None
     if "seed" in strategies and "optimal" in strategies:
@@ -70,7 +71,8 @@ def run(rows: list[tuple[int, int]], arenas: int, *, arena_path: Path = DEFAULT_
                 "met": reference > 0 and opt_hold >= GOAL_FACTOR * reference}
     return {"arena": str(arena_path), "arenas_per_row": {f"{r[0]}/{r[1]}": counts[r] for r in rows}, "seed": seed,
             "workers": workers, "strategies": list(strategies), "wall_s": wall, "cpu_s": busy,
-            "rows": [{"stationary": r[0], "moving": r[1], **{s: table[r][s] for s in strategies}} for r in rows],
+            "rows": [{"stationary": r[0], "moving": r[1], **{s: table[r][s] for s in strategies},
+                      "oracle": oracle[r]} for r in rows],
             "density": density, "goal": goal}
 
 
@@ -100,6 +102,29 @@ def markdown(res: dict[str, Any], command: str = "") -> str:
                 cells.append(f"{100 * r['path_extra_mean']:.1f}% / {100 * (r['path_extra_p95'] or 0):.1f}%, "
                              f"{r['max_dev_mean_m']:.0f} / {r['max_dev_p95_m'] or 0:.0f} m")
         lines.append("| " + " | ".join(cells) + " |")
+    orows = [r for r in res["rows"] if r.get("oracle") and any(v is not None for v in r["oracle"].values())]
+    if orows:
+        ostrats = [s for s in strategies if s != "none"]
+        lines += ["", "Against the path oracle (`companion/sim/eval/oracle.py`: perfect knowledge of the static "
+                  "field, a lattice search for a path >= RS from every obstacle inside the altitude band; stationary "
+                  "rows only). Feasible = the oracle found a clear path (a proof); success among feasible with its "
+                  "interval; path ratio = flown length / the oracle's path length over the arenas solved "
+                  "(median / p95).", "",
+                  "| stationary | arenas | feasible | " + " | ".join(f"{s} success among feasible" for s in ostrats)
+                  + " | " + " | ".join(f"{s} path ratio" for s in ostrats) + " |",
+                  "|" + "---|" * (3 + 2 * len(ostrats))]
+        for row in orows:
+            o = row["oracle"]
+            first = next(v for v in o.values() if v is not None)
+            cells = [str(row["stationary"]), str(first["arenas"]), str(first["feasible"])]
+            for s in ostrats:
+                e = o[s]["success_among_feasible"]
+                cells.append("n/a" if e["value"] is None else
+                             f"{100 * e['value']:.0f}% [{100 * e['lo']:.0f}, {100 * e['hi']:.0f}]")
+            for s in ostrats:
+                m, p95 = o[s]["path_ratio_median"], o[s]["path_ratio_p95"]
+                cells.append("n/a" if m is None else f"{m:.3f} / {p95:.3f}")
+            lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "Density at which success first drops below 95 % (by total obstacle count):", ""]
     for s, d in res["density"].items():
         for fam in ("stationary", "mixed"):

@@ -122,6 +122,26 @@ def table1_row(records: Sequence[dict[str, Any]], strategy: str) -> dict[str, An
     }
 
 
+def oracle_row(records: Sequence[dict[str, Any]], strategy: str) -> dict[str, Any] | None:
+    """Against the path oracle (records' ``oracle``, static rows only; None for a row without
+    it): ``feasible`` arenas (a clear path exists), ``success_among_feasible`` with its interval,
+    and over the feasible arenas ``strategy`` solved, flown path length / the oracle's
+    (``path_ratio_median``, ``path_ratio_p95``; 1.0 = as short as the oracle's path)."""
+    if not records or any(r.get("oracle") is None for r in records):
+        return None
+    feasible = [r for r in records if r["oracle"]["feasible"]]
+    solved = [r for r in feasible if r["runs"][strategy]["success"]]
+    ratios = np.array([r["runs"][strategy]["path_length_m"] / r["oracle"]["path_length_m"] for r in solved
+                       if r["oracle"]["path_length_m"]], dtype=float)
+    return {
+        "arenas": len(records),
+        "feasible": len(feasible),
+        "success_among_feasible": proportion(len(solved), len(feasible)).as_dict(),
+        "path_ratio_median": float(np.median(ratios)) if ratios.size else None,
+        "path_ratio_p95": quantile(ratios, 0.95),
+    }
+
+
 def breakdown_density(rows: dict[tuple[int, int], dict[str, dict[str, Any]]], strategy: str,
                       threshold: float = 0.95) -> dict[str, Any]:
     """Where ``strategy`` first drops below ``threshold`` success, separately for the
@@ -142,4 +162,4 @@ def breakdown_density(rows: dict[tuple[int, int], dict[str, dict[str, Any]]], st
     return out
 
 
-__all__ = ["TARGETS", "breakdown_density", "encounter_metrics", "table1_row", "target_verdicts"]
+__all__ = ["TARGETS", "breakdown_density", "encounter_metrics", "oracle_row", "table1_row", "target_verdicts"]

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 from typing import Any, Iterable
 
+import numpy as np
+
 from companion.config import CompanionConfig
 from companion.sim.fastsim import run_scenario
 
@@ -110,8 +112,12 @@ def run_encounter(index: int, *, seed: int = 1, variant: str = "straight",
 def run_arena(arena: Any, n_static: int, n_moving: int, index: int, *, seed: int = 1,
               strategies: tuple[str, ...] = STRATEGIES, cfg: CompanionConfig | None = None) -> dict[str, Any]:
     """Arena ``index`` of a Table 1 row flown with each strategy; each outcome gets ``success``
-    (true separation never below RS and the mission completed within the time limit)."""
+    (true separation never below RS and the mission completed within the time limit). Rows
+    without moving traffic also get ``oracle`` (:func:`companion.sim.eval.oracle.arena_oracle`:
+    whether a clear path exists at all, and its length); mixed rows get None (the oracle knows
+    static fields only)."""
     from companion.sim.eval.arena import arena_scenario, companion_config
+    from companion.sim.eval.oracle import arena_oracle
 
     acfg = companion_config(arena, cfg)
     sc = arena_scenario(arena, n_static, n_moving, index, seed)
@@ -120,7 +126,12 @@ def run_arena(arena: Any, n_static: int, n_moving: int, index: int, *, seed: int
         o = fly(sc, acfg, s)
         o["success"] = (not o["los"]) and o["completed"]
         runs[s] = o
-    return {"row": [n_static, n_moving], "index": index, "runs": runs}
+    oracle = None
+    if n_moving == 0:
+        obstacles = np.array([[t.position.north_m, t.position.east_m, t.position.alt_m] for t in sc.traffic],
+                             dtype=float).reshape(-1, 3)
+        oracle = arena_oracle(arena, obstacles)
+    return {"row": [n_static, n_moving], "index": index, "runs": runs, "oracle": oracle}
 
 
 __all__ = ["NMAC_H_M", "NMAC_V_M", "STRATEGIES", "event_counts", "fly", "outcome", "run_arena", "run_encounter"]
