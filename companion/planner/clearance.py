@@ -20,10 +20,27 @@ Performance (``python -m bench.plan``; the box test was most of a planning cycle
 runs on live segments only (zero-duration padding cannot meet anything), one axis at a time.
 The first axis (the horizontal one along which the segments spread most, so that it rejects
 most) is tested for every (segment, track) pair in cache-sized blocks through a few reused
-buffers; the other two axes only for the survivors of the first. Every quantity is computed
-with the same floating-point operations in the same order as the plain whole-array expressions
-it replaces, so the selected pairs and every figure are bit-identical to them
-(``tests/planner/test_clearance_equivalence.py`` keeps that reference and compares).
+buffers; the other horizontal axis only for the survivors of the first, the vertical one (which
+rejects little) only for the survivors of both. Three further savings, none of which changes a
+bit:
+
+- *distinct segments*: candidates share segments bit for bit (the same entry turn and leg
+  before different hold ends; about a third of the live segments in ``bench.plan``), and a
+  pair's figures depend only on the segment's and the track's numbers, so the box test, the
+  closest approach and the separation figures run once per distinct segment and track; the
+  minima are taken per segment, then per candidate (a minimum is exact in any grouping). The
+  entry/exit solves still get every selected triple, in the original order and layout;
+- *track screen*: a track whose whole path over the checked span stays more than the box
+  half-width (plus a slack far above rounding) beyond every segment's span on some axis cannot
+  pass the box test, so it is not tested pair by pair (the far traffic the prefilter keeps);
+- *no fresh large temporaries*: the per-pair work arrays are views of per-thread scratch
+  buffers. Fresh arrays of a few hundred KB were handed back to the OS and faulted in again
+  each cycle (about 350 page faults per cycle at 100 conflicting of 1,000 tracks; none now).
+
+Every quantity is computed with the same floating-point operations in the same order as the
+plain whole-array expressions it replaces, so the selected pairs and every figure are
+bit-identical to them (``tests/planner/test_clearance_equivalence.py`` keeps that reference and
+compares; ``test_clearance_shared.py`` aims at the sharing and the screen).
 """
 
 from __future__ import annotations
@@ -67,20 +84,42 @@ the stricter clearance a new plan is asked to have (see ``optimal.py``, commit m
 
 @dataclass(frozen=True, kw_only=True)
 class _Pairs:
-    """The ``(k, s, n)`` triples whose boxes overlap, in C order of ``(k, s, n)``, ``P`` of them:
-    ``k``, ``n`` (P,) int; ``t0_s``, ``dur_s`` (P,) of the segment; ``r``, ``w`` (3, P): relative
-    position at the segment start (m) and relative velocity (m/s), track minus ownship, NED."""
+    """The ``(k, s, n)`` triples whose boxes overlap, ``P`` of them in C order of ``(k, s, n)``,
+    stored once per *distinct* segment.
 
-    k: NDArray[np.intp]
+    Candidates share segments bit for bit (the same entry turn and leg before different hold
+    ends, for one), and a segment's figures against a track depend only on the segment's and the
+    track's numbers. So the box test and the per-pair arithmetic run on the ``Q`` pairs
+    ``(u, n)`` of the ``U`` distinct live segments (in C order of ``(u, n)``), and ``expand``
+    maps every triple to its pair.
+
+    Pairs (Q,): ``n`` track index; ``seg`` distinct segment (ascending); ``t0_s``, ``dur_s`` of the
+    segment (s); ``r``, ``w`` (3, Q): relative position at the segment start (m) and relative
+    velocity (m/s), track minus ownship, NED. Triples (P,): ``expand`` index into the pairs, ``k``
+    candidate. Live segments (L,): ``live_seg`` the distinct segment of each, ``live_k`` its
+    candidate (ascending); ``n_seg`` = ``U``."""
+
     n: NDArray[np.intp]
+    seg: NDArray[np.intp]
     t0_s: NDArray[np.float64]
     dur_s: NDArray[np.float64]
     r: NDArray[np.float64]
     w: NDArray[np.float64]
+    expand: NDArray[np.intp]
+    k: NDArray[np.intp]
+    live_seg: NDArray[np.intp]
+    live_k: NDArray[np.intp]
+    n_seg: int
 
 
-_NO_PAIRS = _Pairs(k=np.zeros(0, np.intp), n=np.zeros(0, np.intp), t0_s=np.zeros(0), dur_s=np.zeros(0),
-                   r=np.zeros((3, 0)), w=np.zeros((3, 0)))
+_EMPTY_I = np.zeros(0, np.intp)
+_NO_PAIRS = _Pairs(n=_EMPTY_I, seg=_EMPTY_I, t0_s=np.zeros(0), dur_s=np.zeros(0), r=np.zeros((3, 0)), w=np.zeros((3, 0)),
+                   expand=_EMPTY_I, k=_EMPTY_I, live_seg=_EMPTY_I, live_k=_EMPTY_I, n_seg=0)
+
+# odd 64-bit multipliers for the segment hash (any distinct odd constants do: a collision is
+# detected and only costs the deduplication)
+_HASH_MUL = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9, 0xD6E8FEB86659FD93,
+                      0xFF51AFD7ED558CCD, 0xC4CEB9FE1A85EC53, 0x27D4EB2F165667C5, 0x94D049BB133111EB], np.uint64)
 
 
 class _Scratch:
@@ -109,6 +148,81 @@ class _Scratch:
 _SCRATCH_MAX = 1 << 18  # elements (2 MB of float64) per slot at most
 
 
+
+
+def _distinct(rows: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.intp]] | None:
+    """Distinct columns of ``rows`` (8, L) float64 (a live segment's t0, duration, start and
+    velocity), compared bit for bit: ``first`` (U,) ascending index of each one's first
+    occurrence and ``inv`` (L,) the distinct column of each column. None when all are distinct
+    (or on a hash collision, which is then simply not deduplicated)."""
+    L = rows.shape[1]
+    bits = rows.view(np.uint64)
+    h = bits[0] * _HASH_MUL[0]
+    for i in range(1, 8):
+        h ^= bits[i] * _HASH_MUL[i]  # wraps modulo 2**64, as intended
+    _, first, inv = np.unique(h, return_index=True, return_inverse=True)
+    U = first.size
+    if U == L:
+        return None
+    # number the distinct segments in order of first occurrence (the pairs then stay in the
+    # triples' order, which keeps memory access sequential)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty(U, np.intp)
+    rank[order] = np.arange(U)
+    first = first[order]
+    inv = rank[inv.reshape(-1)]
+    if not np.array_equal(bits[:, first[inv]], bits):
+        return None  # a hash collision: equal hashes, different segments
+    return first, inv
+
+
+def _arange(n: int) -> NDArray[np.intp]:
+    """``np.arange(n)`` as a read-only view of a cached one (grown as needed)."""
+    a = _ARANGE[0]
+    if a.shape[0] < n:
+        a = np.arange(max(n, 2 * a.shape[0]), dtype=np.intp)
+        a.flags.writeable = False
+        _ARANGE[0] = a
+    return a[:n]
+
+
+_ARANGE = [np.zeros(0, np.intp)]
+
+
+def _reachable_tracks(
+    t0: NDArray[np.float64], dur: NDArray[np.float64], p0: NDArray[np.float64], v: NDArray[np.float64],
+    pc: NDArray[np.float64], vc: NDArray[np.float64], ext: tuple[NDArray[np.float64], ...],
+) -> NDArray[np.intp] | None:
+    """Indices (ascending) of the tracks that can pass the box test against at least one of the
+    segments (``t0``, ``dur`` (U,) s; ``p0``, ``v`` (3, U) start and velocity, NED), or None when
+    that is every track (``pc``, ``vc``: (3, N) tracks; ``ext``: the three (N,) half-widths, m).
+
+    On each axis, a track whose whole path over ``[0, T]`` (``T`` the end of the last segment)
+    stays more than ``ext`` (plus a slack) beyond the span of every segment fails the box test
+    against all of them: the test's ``r0`` and ``r1`` are the track's position at a time within
+    ``[0, T]`` minus a point of a segment, so both exceed ``ext`` on the same side. The slack,
+    a millionth of a metre plus 1e-9 of the magnitudes, is far above the rounding error of the
+    test's few operations (about 1e-15 of the magnitudes), so the screen never drops a track the
+    test would keep: the selection is unchanged, only the tracks that cannot matter (the far
+    traffic the prefilter lets through) are not tested pair by pair."""
+    T = float(np.max(t0 + dur))
+    end = p0 + v * dur  # (3, U) segment ends
+    lo = np.minimum(p0, end).min(axis=1)  # (3,) span of all segments
+    hi = np.maximum(p0, end).max(axis=1)
+    pT = pc + vc * T
+    tlo = np.minimum(pc, pT)  # (3, N) each track's span over [0, T]
+    thi = np.maximum(pc, pT)
+    e = np.stack(ext)  # (3, N)
+    scale = np.abs(pc).max() + np.abs(vc).max() * T + np.abs(lo).max() + np.abs(hi).max() + e.max()
+    slack = 1e-6 + 1e-9 * scale
+    if not np.isfinite(slack):
+        return None  # non-finite inputs: leave them all to the test
+    ok = ((thi > lo[:, None] - e - slack) & (tlo < hi[:, None] + e + slack)).all(axis=0)
+    if ok.all():
+        return None
+    return np.flatnonzero(ok)
+
+
 def _near_pairs(
     segs: Segments, pos_ned: NDArray[np.float64], vel_ned: NDArray[np.float64], ext: tuple[NDArray[np.float64], ...]
 ) -> _Pairs:
@@ -119,7 +233,12 @@ def _near_pairs(
     Per axis the box test is ``min(r0, r1) < ext and max(r0, r1) > -ext`` with ``r0 = p_n +
     v_n t0 - p0`` and ``r1 = r0 + (v_n - v_seg) dur``, evaluated operand for operand as the
     whole-array expression (IEEE addition and multiplication commute exactly, so the order of
-    the operands does not change a bit)."""
+    the operands does not change a bit). The three tests are ANDed, so the order in which the
+    axes are tested (and on which survivors) does not change the selection. Identical segments
+    are tested once (:class:`_Pairs`): the same operations on the same bits give the same bits.
+
+    The arrays of the result are views of this thread's scratch buffers: valid until the next
+    call (only :func:`check` uses them, at once)."""
     K, S = segs.t0_s.shape
     N = pos_ned.shape[0]
     dur_f = segs.dur_s.reshape(-1)
@@ -127,27 +246,46 @@ def _near_pairs(
     L = live.size
     if L == 0 or N == 0:
         return _NO_PAIRS
-    t0l = segs.t0_s.reshape(-1)[live]
-    durl = dur_f[live]
-    p0l = np.ascontiguousarray(segs.pos0_ned.reshape(-1, 3)[live].T)  # (3, L)
-    vl = np.ascontiguousarray(segs.vel_ned.reshape(-1, 3)[live].T)
+    buf = _Scratch.get
+    rows = np.empty((8, L))  # per live segment: t0, dur, start (3), velocity (3)
+    np.take(segs.t0_s.reshape(-1), live, out=rows[0])
+    np.take(dur_f, live, out=rows[1])
+    rows[2:5] = segs.pos0_ned.reshape(-1, 3)[live].T
+    rows[5:8] = segs.vel_ned.reshape(-1, 3)[live].T
+    got = _distinct(rows)
+    if got is None:
+        live_seg = _arange(L)
+        U = L
+    else:
+        first, live_seg = got
+        rows = rows[:, first]  # C-contiguous rows again
+        U = first.size
+    t0l, durl = rows[0], rows[1]
+    p0l, vl = rows[2:5], rows[5:8]  # (3, U)
     pc = np.ascontiguousarray(pos_ned.T)  # (3, N): contiguous rows
     vc = np.ascontiguousarray(vel_ned.T)
+    tracks = _reachable_tracks(t0l, durl, p0l, vl, pc, vc, ext)
+    if tracks is not None:  # only these can pass the box test against any segment
+        if tracks.size == 0:
+            return _NO_PAIRS
+        pc, vc = pc[:, tracks], vc[:, tracks]  # fancy indexing: contiguous rows again
+        ext = tuple(e[tracks] for e in ext)
+        N = tracks.size
     a0 = 0 if np.ptp(p0l[0]) >= np.ptp(p0l[1]) else 1
-    rest = (1 - a0, 2)
+    a1 = 1 - a0
 
-    # first axis, every (live segment, track) pair, in blocks of whole segment rows
-    rows = max(1, _BLOCK // N)
-    size = min(rows, L) * N
-    blk = _Scratch.get(0, 3 * size).reshape(3, size)
-    blk_ok = _Scratch.get(1, 2 * size, np.bool_).reshape(2, size)
-    hit_flat = _Scratch.get(2, L * N, np.intp)  # flat (l, n) index of each survivor
-    hit_r = _Scratch.get(3, L * N)  # its first-axis relative position
+    # first axis, every (distinct segment, track) pair, in blocks of whole segment rows
+    rows_blk = max(1, _BLOCK // N)
+    size = min(rows_blk, U) * N
+    blk = buf(0, 3 * size).reshape(3, size)
+    blk_ok = buf(1, 2 * size, np.bool_).reshape(2, size)
+    hit_flat = buf(2, U * N, np.intp)  # flat (u, n) index of each survivor
+    hit_r = buf(3, U * N)  # its first-axis relative position
     px, vx, ex = pc[a0], vc[a0], ext[a0]
     nex = -ex
     P1 = 0
-    for lo in range(0, L, rows):
-        hi = min(L, lo + rows)
+    for lo in range(0, U, rows_blk):
+        hi = min(U, lo + rows_blk)
         q = hi - lo
         r0 = blk[0, : q * N].reshape(q, N)
         r1 = blk[1, : q * N].reshape(q, N)
@@ -173,19 +311,18 @@ def _near_pairs(
             P1 += c
     if P1 == 0:
         return _NO_PAIRS
-    li = _Scratch.get(4, P1, np.intp)
-    ni = _Scratch.get(5, P1, np.intp)
+    li = buf(4, P1, np.intp)
+    ni = buf(5, P1, np.intp)
     np.divmod(hit_flat[:P1], N, out=(li, ni))
 
-    # the other two axes, on the survivors only, through reused buffers
-    t0p = np.take(t0l, li, out=_Scratch.get(6, P1))
-    durp = np.take(durl, li, out=_Scratch.get(7, P1))
-    pn, vn, g, r1, e = (_Scratch.get(slot, P1) for slot in (8, 9, 10, 11, 12))
-    keep = _Scratch.get(13, P1, np.bool_)
-    ok = _Scratch.get(14, P1, np.bool_)
-    comps = {a0: hit_r[:P1]}
-    for j, ax in enumerate(rest):
-        ra = _Scratch.get(15 + j, P1)
+    def axis(ax: int, li: NDArray[np.intp], ni: NDArray[np.intp], t0p: NDArray[np.float64], durp: NDArray[np.float64],
+             base: int) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Relative position at the segment start on axis ``ax`` and the box test, for the
+        pairs ``(li, ni)`` (in the scratch slots from ``base`` on)."""
+        m = li.size
+        pn, vn, g, r1, e, ra = (buf(base + i, m) for i in range(6))
+        keep = buf(base + 6, m, np.bool_)
+        ok = buf(base + 7, m, np.bool_)
         np.take(pc[ax], ni, out=pn)
         np.take(vc[ax], ni, out=vn)
         np.multiply(vn, t0p, out=ra)
@@ -196,26 +333,57 @@ def _near_pairs(
         r1 += ra
         np.take(ext[ax], ni, out=e)
         np.minimum(ra, r1, out=g)
-        np.less(g, e, out=keep if j == 0 else ok)
-        if j:
-            keep &= ok
+        np.less(g, e, out=keep)
         np.maximum(ra, r1, out=g)
         np.negative(e, out=e)
         np.greater(g, e, out=ok)
         keep &= ok
-        comps[ax] = ra
-    # compact to the survivors of all three axes (fresh arrays: these are the result)
+        return ra, keep
+
+    # the other horizontal axis on the survivors of the first, then compact: the vertical axis
+    # (which rejects little: the candidates stay within a few volume heights) only sees pairs
+    # that are still in
+    t0p = np.take(t0l, li, out=buf(6, P1))
+    durp = np.take(durl, li, out=buf(7, P1))
+    ra1, keep = axis(a1, li, ni, t0p, durp, 8)
+    s2 = np.flatnonzero(keep)
+    P2 = s2.size
+    if P2 == 0:
+        return _NO_PAIRS
+    li2 = np.take(li, s2, out=buf(24, P2, np.intp))
+    ni2 = np.take(ni, s2, out=buf(25, P2, np.intp))
+    t0p2 = np.take(t0p, s2, out=buf(26, P2))
+    durp2 = np.take(durp, s2, out=buf(27, P2))
+    r_a0 = np.take(hit_r, s2, out=buf(28, P2))
+    r_a1 = np.take(ra1, s2, out=buf(29, P2))
+    ra2, keep = axis(2, li2, ni2, t0p2, durp2, 16)
+    # compact to the survivors of all three axes
     sel = np.flatnonzero(keep)
-    P = sel.size
-    r = np.empty((3, P))
-    w = np.empty((3, P))
-    li_f = li[sel]
-    ni_f = ni[sel]
+    Q = sel.size
+    if Q == 0:
+        return _NO_PAIRS
+    seg_q = np.take(li2, sel, out=buf(30, Q, np.intp))
+    n_q = np.take(ni2, sel, out=buf(31, Q, np.intp))
+    n_all = n_q if tracks is None else np.take(tracks, n_q, out=buf(37, Q, np.intp))  # back to the caller's numbering
+    r = buf(32, 3 * Q).reshape(3, Q)
+    w = buf(33, 3 * Q).reshape(3, Q)
+    np.take(r_a0, sel, out=r[a0])
+    np.take(r_a1, sel, out=r[a1])
+    np.take(ra2, sel, out=r[2])
+    g = buf(34, Q)
     for ax in range(3):
-        np.take(comps[ax], sel, out=r[ax])
-        np.subtract(vc[ax][ni_f], vl[ax][li_f], out=w[ax])
-    kk = live[li_f] // S
-    return _Pairs(k=kk, n=ni_f, t0_s=t0p[sel], dur_s=durp[sel], r=r, w=w)
+        np.take(vc[ax], n_q, out=w[ax])
+        w[ax] -= np.take(vl[ax], seg_q, out=g)
+    # every triple: each live segment's pairs, live segments in order (so C order of (k, s, n))
+    cnt = np.bincount(seg_q, minlength=U)
+    off = np.cumsum(cnt) - cnt  # first pair of each distinct segment
+    lens = cnt[live_seg]
+    P = int(lens.sum())
+    expand = np.repeat(off[live_seg] - (np.cumsum(lens) - lens), lens)
+    expand += _arange(P)
+    live_k = live // S
+    return _Pairs(n=n_all, seg=seg_q, t0_s=np.take(t0p2, sel, out=buf(35, Q)), dur_s=np.take(durp2, sel, out=buf(36, Q)),
+                  r=r, w=w, expand=expand, k=np.repeat(live_k, lens), live_seg=live_seg, live_k=live_k, n_seg=U)
 
 
 def check(
@@ -238,7 +406,12 @@ def check(
     time), the extra capped at the smallest extent; with ``margin_horizon_s`` only for the
     candidates clear (plain) up to it, the others keep their plain entry times. ``margin_horizon_s``:
     ``min_sep_m``/``min_margin_m`` only look at the trajectory up to this time (None: all of it);
-    entry times always cover the whole span of ``segs``."""
+    entry times always cover the whole span of ``segs``.
+
+    The entry/exit solves get every selected triple, in C order, exactly as the whole-array
+    form would; the other per-pair figures are computed once per distinct segment and track
+    (:class:`_Pairs`) and reduced per segment, then per candidate: a minimum is exact, so the
+    grouping does not change it."""
     K, S = segs.t0_s.shape
     N = pos_ned.shape[0]
     cap = NEAR_FACTOR * volume.bounding_radius_m
@@ -252,29 +425,50 @@ def check(
     ext_h = NEAR_FACTOR * (h_ext + inflate_m)  # (N,)
     ext_v = NEAR_FACTOR * (volume.vertical_extent_m + inflate_m)
     pr = _near_pairs(segs, pos_ned, vel_ned, (ext_h, ext_h, ext_v))
-    kk, nn, t0p, durp, r, w = pr.k, pr.n, pr.t0_s, pr.dur_s, pr.r, pr.w
     track_entry = np.full(K * N, np.inf)  # flat (k, n)
     track_entry_extra = None
     min_sep = np.full(K, cap)
     min_margin = np.full(K, cap - h_ext)
-    if kk.size:
-        flat = kk * N + nn
-        infl = inflate_m[nn]
-        if not (np.isfinite(infl).all() and (infl >= 0).all()):
+    Q = pr.n.size
+    if Q:
+        buf = _Scratch.get
+        ex = pr.expand
+        P = ex.size
+        infl_q = np.take(inflate_m, pr.n, out=buf(40, Q))
+        if not (np.isfinite(infl_q).all() and (infl_q >= 0).all()):
             raise ValueError("inflate_m: must be finite and >= 0")
+        # every triple, for the entry/exit solves: the same values in the same order and
+        # layout as before the deduplication
+        kk = pr.k
+        flat = np.take(pr.n, ex, out=buf(41, P, np.intp))
+        flat += kk * N
+        t0p = np.take(pr.t0_s, ex, out=buf(42, P))
+        durp = np.take(pr.dur_s, ex, out=buf(43, P))
+        infl = np.take(infl_q, ex, out=buf(44, P))
+        r = np.take(pr.r, ex, axis=1, out=buf(45, 3 * P).reshape(3, P))
+        w = np.take(pr.w, ex, axis=1, out=buf(46, 3 * P).reshape(3, P))
         te, _ = entry_exit_rows(r, w, volume, durp, infl)
         te += t0p
         np.minimum.at(track_entry, flat, te)
-        # sums left to right, as (w * w).sum(-1) over an (P, 3) array does
-        ww = w[0] * w[0]
-        ww += w[1] * w[1]
-        ww += w[2] * w[2]
-        rw = r[0] * w[0]
-        rw += r[1] * w[1]
-        rw += r[2] * w[2]
+        # per distinct pair from here on. Sums left to right, as (w * w).sum(-1) over an (P, 3)
+        # array does
+        rq, wq = pr.r, pr.w
+        ww, rw, tmp = buf(47, Q), buf(48, Q), buf(49, Q)
+        np.multiply(wq[0], wq[0], out=ww)
+        ww += np.multiply(wq[1], wq[1], out=tmp)
+        ww += np.multiply(wq[2], wq[2], out=tmp)
+        np.multiply(rq[0], wq[0], out=rw)
+        rw += np.multiply(rq[1], wq[1], out=tmp)
+        rw += np.multiply(rq[2], wq[2], out=tmp)
+        # ts_free = where(moving, -rw / where(moving, ww, 1), 0), written into a buffer
+        moving = ww > 1e-12
+        ts_free = buf(50, Q)
+        np.copyto(tmp, 1.0)
+        np.copyto(tmp, ww, where=moving)
         with np.errstate(divide="ignore", invalid="ignore"):
-            moving = ww > 1e-12
-            ts_free = np.where(moving, -rw / np.where(moving, ww, 1.0), 0.0)
+            np.divide(np.negative(rw, out=rw), tmp, out=tmp)
+        np.copyto(ts_free, 0.0)
+        np.copyto(ts_free, tmp, where=moving)
         if extra_m > 0.0 or extra_growth_mps > 0.0:
             cap_x = min(h_ext, volume.vertical_extent_m)
             # the stricter test is only asked of candidates that pass the plain one within
@@ -285,44 +479,59 @@ def check(
                 sel_b = ok_k[kk]
                 if not sel_b.all():
                     sel = np.flatnonzero(sel_b)  # indices: a gather is much cheaper than a boolean compress
-                    t0s, durs, tss, infs, fls = t0p[sel], durp[sel], ts_free[sel], infl[sel], flat[sel]
+                    t0s, durs, tss, infs, fls = t0p[sel], durp[sel], ts_free[ex[sel]], infl[sel], flat[sel]
                     rs, ws = np.take(r, sel, axis=1), np.take(w, sel, axis=1)  # (3, P') with contiguous rows
                 else:
-                    t0s, durs, tss, infs, fls, rs, ws = t0p, durp, ts_free, infl, flat, r, w
+                    t0s, durs, tss, infs, fls, rs, ws = t0p, durp, ts_free[ex], infl, flat, r, w
             else:
                 track_entry_extra = np.full(K * N, np.inf)
-                t0s, durs, tss, infs, fls, rs, ws = t0p, durp, ts_free, infl, flat, r, w
+                t0s, durs, tss, infs, fls, rs, ws = t0p, durp, ts_free[ex], infl, flat, r, w
             if fls.size:
                 t_ca = t0s + np.clip(tss, 0.0, durs)
                 te_x, _ = entry_exit_rows(rs, ws, volume, durs, infs + np.minimum(extra_m + extra_growth_mps * t_ca, cap_x))
                 te_x += t0s
                 np.minimum.at(track_entry_extra, fls, te_x)
         # separation statistics, optionally only up to margin_horizon_s
+        t0q, durq = pr.t0_s, pr.dur_s
+        ts = buf(51, Q)
         if margin_horizon_s is None:
-            ts = np.clip(ts_free, 0.0, durp)
+            np.clip(ts_free, 0.0, durq, out=ts)
         else:
-            ts = np.clip(ts_free, 0.0, np.clip(margin_horizon_s - t0p, 0.0, durp))
+            lim = np.subtract(margin_horizon_s, t0q, out=tmp)
+            np.clip(ts_free, 0.0, np.clip(lim, 0.0, durq, out=lim), out=ts)
         # |r + w ts|, summed left to right as np.linalg.norm over an (P, 3) array does
-        d = np.empty_like(ts)
-        m = w[0] * ts
-        m += r[0]
+        d = buf(52, Q)
+        m = np.multiply(wq[0], ts, out=tmp)
+        m += rq[0]
         np.multiply(m, m, out=d)
         for ax in (1, 2):
-            np.multiply(w[ax], ts, out=m)
-            m += r[ax]
+            np.multiply(wq[ax], ts, out=m)
+            m += rq[ax]
             m *= m
             d += m
         np.sqrt(d, out=d)
-        margin = d - (h_ext + infl)
+        margin = np.add(h_ext, infl_q, out=buf(53, Q))
+        np.subtract(d, margin, out=margin)  # d - (h_ext + inflation)
         if margin_horizon_s is not None:
-            near = t0p <= margin_horizon_s
+            near = t0q <= margin_horizon_s
             np.copyto(d, cap, where=~near)
             np.copyto(margin, cap - h_ext, where=~near)
-        # kk is sorted: one minimum per run of equal k
-        starts = np.flatnonzero(np.concatenate(([True], kk[1:] != kk[:-1])))
-        ks = kk[starts]
-        min_sep[ks] = np.minimum(min_sep[ks], np.minimum.reduceat(d, starts))
-        min_margin[ks] = np.minimum(min_margin[ks], np.minimum.reduceat(margin, starts))
+        # minimum per distinct segment (pr.seg is sorted: one per run), then per candidate over
+        # its live segments (pr.live_k is sorted); a segment without pairs contributes the cap,
+        # which the candidate's figure starts from anyway
+        U = pr.n_seg
+        seg = pr.seg
+        starts = np.flatnonzero(np.concatenate(([True], seg[1:] != seg[:-1])))
+        us = seg[starts]
+        seg_sep = np.full(U, cap)
+        seg_margin = np.full(U, cap - h_ext)
+        seg_sep[us] = np.minimum.reduceat(d, starts)
+        seg_margin[us] = np.minimum.reduceat(margin, starts)
+        lk = pr.live_k
+        kst = np.flatnonzero(np.concatenate(([True], lk[1:] != lk[:-1])))
+        ks = lk[kst]
+        min_sep[ks] = np.minimum(min_sep[ks], np.minimum.reduceat(seg_sep[pr.live_seg], kst))
+        min_margin[ks] = np.minimum(min_margin[ks], np.minimum.reduceat(seg_margin[pr.live_seg], kst))
     track_entry_2d = track_entry.reshape(K, N)
     if track_entry_extra is None:
         track_entry_extra_2d = track_entry_2d
