@@ -132,11 +132,12 @@ def _raw_decode_rate(datagrams: list[bytes], n: int) -> float:
 async def _companion_ingest(datagrams: list[bytes], n: int, timeout_s: float = 60.0) -> dict[str, Any]:
     """The service's ingest path for ADS-B: the link (:class:`Connection` with the Parser the
     service's :class:`~companion.runtime.vehicle_link.VehicleLink` gets: no signing key, so the
-    traffic fast path is on), the bus (``publish_many`` per datagram), the intake's batched
-    queue reads (``get_batch(service.intake_batch)``, as ``CompanionService._intake``), then per
-    message what the supervisor's ``_on_traffic`` does with it: ``adsb_to_report`` and
-    ``Tracker.update``. Not included: the supervisor's own bookkeeping around that call (trust
-    check, counters, rate-limited logs)."""
+    traffic fast path is on; its datagram protocol reads up to ``link.DRAIN_DATAGRAMS`` waiting
+    datagrams per readiness callback, as in the service), the bus (``publish_many`` per
+    datagram), the intake's batched queue reads (``get_batch(service.intake_batch)``, as
+    ``CompanionService._intake``), then per message what the supervisor's ``_on_traffic`` does
+    with it: ``adsb_to_report`` and ``Tracker.update``. Not included: the supervisor's own
+    bookkeeping around that call (trust check, counters, rate-limited logs)."""
     from companion.mavlink.codec import Heartbeat
     from companion.config import CompanionConfig
     from companion.runtime.service import INTAKE_KINDS

@@ -103,6 +103,7 @@ MAX_SUSPECT_EVENTS = 256
 _NO_FLOATS: list[float] = [0.0] * 9
 _NO_INTS: list[int] = [0, 0, 0]
 _isfinite = math.isfinite
+_hypot, _sqrt, _dist = math.hypot, math.sqrt, math.dist
 
 COUNTER_NAMES = (
     "accepted",
@@ -368,12 +369,12 @@ class Tracker:
         ):
             c["rejected_nan"] += 1
             return False
-        if math.hypot(n_, e_) > cfg.max_range_m or abs(a_) > cfg.max_abs_alt_m:
+        if _hypot(n_, e_) > cfg.max_range_m or abs(a_) > cfg.max_abs_alt_m:
             c["rejected_range"] += 1
             return False
         if not vel_valid:
             vn = ve = vu = 0.0
-        elif math.sqrt(vn * vn + ve * ve + vu * vu) > cfg.max_speed_mps:
+        elif _sqrt(vn * vn + ve * ve + vu * vu) > cfg.max_speed_mps:
             c["rejected_speed"] += 1
             return False
         if t > now + cfg.future_tolerance_s:
@@ -394,10 +395,56 @@ class Tracker:
 
         if self._listening_since is None:
             self._listening_since = now
-        key = (is_radar, int(report.track_id))
+        tid = int(report.track_id)
+        key = (is_radar, tid)
+        row = self._rows.get(key)
+        if row is not None and vel_valid and not is_radar and not tid & TWIN_BIT:
+            # The flood case (an ADS-B report with a velocity for a track we have): _fold's path
+            # for it, inlined: the same expressions in the same order (so the same floats, the
+            # same counters and events), without building the report's vectors and a call.
+            # Anything else on this path (a duplicate aside) goes to _fold, before any state
+            # has changed. tests/tracking/test_update_many.py and test_tracking.py cover it.
+            f = self._fr[row]
+            x0, x1, x2, v0, v1, v2, t_ref, sig, grow = f
+            dt = t - t_ref
+            za = -a_
+            if 0.0 <= dt <= cfg.duplicate_window_s and _dist((n_, e_, za), (x0, x1, x2)) <= cfg.duplicate_distance_m:
+                c["duplicate_reports"] += 1  # one report heard twice: see _fold
+                return False
+            ir = self._ir[row]
+            if ir[0] and 0.0 < dt <= cfg.drop_after_s:
+                sigma = sig + grow * dt
+                gate = cfg.jump_gate_m + 0.5 * cfg.max_accel_mps2 * dt * dt + 3.0 * sigma
+                r0 = n_ - (x0 + v0 * dt)
+                r1 = e_ - (x1 + v1 * dt)
+                r2 = za - (x2 + v2 * dt)
+                if _sqrt(r0 * r0 + r1 * r1 + r2 * r2) <= gate:
+                    vd = -vu
+                    if dt >= 0.2:
+                        dvn = (n_ - x0) / dt - 0.5 * (vn + v0)
+                        dve = (e_ - x1) / dt - 0.5 * (ve + v1)
+                        dvd = (za - x2) / dt - 0.5 * (vd + v2)
+                        if _sqrt(dvn * dvn + dve * dve + dvd * dvd) > cfg.velocity_check_mps + 4.3 * cfg.position_sigma_m / dt:
+                            self._mark_suspect(row, "velocity")
+                    updates = ir[1] + 1
+                    if updates >= STATIONARY_MIN_UPDATES and _sqrt(vn * vn + ve * ve + vd * vd) < cfg.stationary_speed_mps:
+                        self._fr[row] = [n_, e_, za, 0.0, 0.0, 0.0, t, cfg.position_sigma_m, 0.0]
+                        stationary = True
+                    else:
+                        self._fr[row] = [n_, e_, za, vn, ve, vd, t, cfg.position_sigma_m, cfg.coast_sigma_growth_mps]
+                        stationary = False
+                    self._ir[row] = [1, updates, 0]
+                    self._dirty.add(row)
+                    if stationary != self._sr[row]:
+                        self._sr[row] = stationary
+                        self._stationary[row] = stationary
+                    if emitter != self._er[row]:
+                        self._er[row] = emitter
+                        self._emitter[row] = emitter
+                    c["accepted"] += 1
+                    return True
         z = (n_, e_, -a_)
         v_rep = (vn, ve, -vu)
-        row = self._rows.get(key)
         if row is None:
             row = self._new_row(key)
             self._init_row(row, key, t, z, v_rep, vel_valid, declared_static, emitter)
@@ -451,7 +498,10 @@ class Tracker:
         if dt <= 0.0:
             # Same-time duplicates (two sensors, a resend) or out-of-order reports carry no news,
             # unless the same address is somewhere else entirely (then it goes to the shadow).
-            c["rejected_old"] += 1
+            # A report reaches a shadow only through its primary, which has counted it already:
+            # counting it again here would count one report twice.
+            if not shadow:
+                c["rejected_old"] += 1
             if not is_radar and not shadow and dt == 0.0:
                 far = math.dist(z, f[0:3]) > cfg.jump_gate_m + 3.0 * f[7]
                 if far:

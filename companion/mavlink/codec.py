@@ -219,7 +219,8 @@ _fast.check_fields(ObstacleDistance3d, (
     "src_system", "src_component", "signed", "time_boot_ms", "sensor_type", "frame", "obstacle_id", "x_m", "y_m",
     "z_m", "min_distance_m", "max_distance_m"))
 _new = object.__new__
-_set_dict = object.__setattr__
+_set_adsb_dict = _fast.dict_setter(AdsbVehicle)
+_set_obst3d_dict = _fast.dict_setter(ObstacleDistance3d)
 
 #: Callsign (the fast path's raw bytes, or pymavlink's text) -> text. A busy sky has a few
 #: hundred callsigns, each repeated every second; bounded (cleared when full) so that random
@@ -245,7 +246,7 @@ def _adsb_from_wire(w: tuple[Any, ...], src_system: int, src_component: int, sig
     icao, lat, lon, alt, hdg, hvel, vvel, flags, squawk, alt_type, callsign, emitter, tslc = w
     text = _CALLSIGNS.get(callsign)
     msg = _new(AdsbVehicle)
-    _set_dict(msg, "__dict__", {
+    _set_adsb_dict(msg, {
         "src_system": src_system, "src_component": src_component, "signed": signed, "icao_address": icao,
         "lat_deg": lat / 1e7, "lon_deg": lon / 1e7, "altitude_type": alt_type, "alt_m": alt / 1e3,
         "heading_deg": hdg / 100.0, "hor_velocity_mps": hvel / 100.0, "ver_velocity_mps": vvel / 100.0,
@@ -260,7 +261,7 @@ def _obst3d_from_wire(w: tuple[Any, ...], src_system: int, src_component: int,
     """OBSTACLE_DISTANCE_3D from its payload values in wire order (already SI: m, ms)."""
     t_ms, x, y, z, dmin, dmax, obstacle_id, sensor_type, frame = w
     msg = _new(ObstacleDistance3d)
-    _set_dict(msg, "__dict__", {
+    _set_obst3d_dict(msg, {
         "src_system": src_system, "src_component": src_component, "signed": signed, "time_boot_ms": t_ms,
         "sensor_type": sensor_type, "frame": frame, "obstacle_id": obstacle_id, "x_m": x, "y_m": y, "z_m": z,
         "min_distance_m": dmin, "max_distance_m": dmax,

@@ -37,7 +37,7 @@ from typing import Any, Protocol
 
 from fastcrc.crc16 import mcrf4xx
 
-__all__ = ["STX_V1", "STX_V2", "FastTable", "TrafficSpec", "check_fields", "prepare", "scan"]
+__all__ = ["STX_V1", "STX_V2", "FastTable", "TrafficSpec", "check_fields", "dict_setter", "prepare", "scan"]
 
 STX_V1 = 0xFE
 STX_V2 = 0xFD
@@ -93,10 +93,25 @@ def check_fields(cls: type, names: tuple[str, ...]) -> None:
         raise TypeError(f"{cls.__name__}: builder fields {sorted(names)} != dataclass fields {sorted(expected)}")
 
 
+def dict_setter(cls: type) -> Callable[[Any, dict[str, Any]], None]:
+    """``set(obj, d)``: install ``d`` as the instance dict of ``obj`` (an instance of ``cls``),
+    what ``object.__setattr__(obj, "__dict__", d)`` does, through the ``__dict__`` descriptor
+    itself: without the generic attribute lookup that finds it first (a fifth of the cost of a
+    traffic message's construction). For the classes :func:`check_fields` accepts."""
+    for klass in cls.__mro__:
+        descr = klass.__dict__.get("__dict__")
+        if descr is not None:
+            return descr.__set__  # type: ignore[no-any-return]
+    raise TypeError(f"{cls.__name__} instances have no __dict__")
+
+
 _ZEROS = bytes(255)
-#: MAVLink 2 header: STX, payload length, incompat flags, compat flags, seq, system, component,
-#: message id (24 bits, little-endian: low 16 bits, high 8 bits).
-_HDR_V2 = struct.Struct("<BBBBBBBHB").unpack_from
+#: MAVLink 2 header: payload length, incompat flags, seq, system, component, and the 24-bit message
+#: id read as the low three bytes of a little-endian uint32 (skipping STX and compat flags). The
+#: fourth byte is the frame's next one (payload or CRC), masked off: a frame has at least 12
+#: bytes, so reading 11 needs no more than the shortest complete frame.
+_HDR_V2 = struct.Struct("<xBBxBBBI").unpack_from
+_ID_MASK = 0xFFFFFF
 
 #: msg id -> (CRC extra as one byte, unpacker, payload length, build, MAVLink 1 allowed): the
 #: :class:`TrafficSpec` fields :func:`scan` needs, unpacked once.
@@ -127,17 +142,22 @@ def scan(
     right after a CRC failure (the bytes after a false start are the general scan's to count)."""
     n = len(buf)
     get = table.get
-    last_get = last_seq.get
     decoded = gaps = 0  # written back to stats once, at the end
+    # The sequence bookkeeping of the current run of frames from one source (a datagram of
+    # ADS-B reports comes from one system/component): its key's entry of last_seq is kept in
+    # src_last and written back when the source changes and at the end, instead of a tuple, a
+    # dict read and a dict write per frame. last_seq ends the same.
+    src_sys = src_comp = -1  # no source yet
+    src_last: int | None = None
     while i + 8 <= n:  # the shortest frame (MAVLink 1, empty payload) is 8 bytes
         stx = buf[i]
         if stx == STX_V2:
-            if i + 10 > n:  # header incomplete
+            if i + 12 > n:  # not even a complete empty frame (header 10 + CRC 2): incomplete
                 break
-            _, plen, incompat, _, seq, sysid, compid, id_low, id_high = _HDR_V2(buf, i)
+            plen, incompat, seq, sysid, compid, msg_id = _HDR_V2(buf, i)
             if incompat:  # signed, or flags we do not know
                 break
-            entry = get(id_low | (id_high << 16))
+            entry = get(msg_id & _ID_MASK)
             if entry is None:
                 break
             start = i + 10
@@ -170,15 +190,20 @@ def scan(
         except Exception:  # noqa: BLE001 - as the general path: a bad payload must not kill the link
             stats.decode_errors += 1
             continue
-        key = (sysid, compid)
-        last = last_get(key)
-        if last is not None:
-            gap = (seq - last - 1) % 256
+        if sysid != src_sys or compid != src_comp:
+            if src_last is not None:
+                last_seq[(src_sys, src_comp)] = src_last
+            src_sys, src_comp = sysid, compid
+            src_last = last_seq.get((sysid, compid))
+        if src_last is not None:
+            gap = (seq - src_last - 1) % 256
             if gap < 128:  # larger "gaps" are reorders/duplicates, not losses
                 gaps += gap
-        last_seq[key] = seq
+        src_last = seq
         decoded += 1
         out.append(msg)
+    if src_last is not None:
+        last_seq[(src_sys, src_comp)] = src_last
     if decoded:
         stats.messages += decoded
         stats.seq_gaps += gaps

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from companion.core.geo import GeoOrigin
 from companion.core.model import TrafficReport
-from companion.mavlink.fast_traffic import check_fields
+from companion.mavlink.fast_traffic import check_fields, dict_setter
 from companion.mavlink.messages import (
     ADSB_EMITTER_TYPE_POINT_OBSTACLE,
     ADSB_FLAGS_VALID_ALTITUDE,
@@ -77,14 +77,17 @@ check_fields(TrafficReport, (
     "t_s", "source", "track_id", "north_m", "east_m", "alt_m", "v_north_mps", "v_east_mps", "v_up_mps",
     "velocity_valid", "callsign", "emitter_type", "stationary"))
 _new = object.__new__
-_set_dict = object.__setattr__
+_set_dict = dict_setter(TrafficReport)
 _VALID_POSITION = ADSB_FLAGS_VALID_COORDS | ADSB_FLAGS_VALID_ALTITUDE
 _VALID_VELOCITY = ADSB_FLAGS_VALID_VELOCITY | ADSB_FLAGS_VALID_HEADING
 _REFUSED = {reason: Refused(reason=reason) for reason in (
     "adsb_icao_zero", "adsb_icao_range", "adsb_invalid_flags", "adsb_non_finite", "adsb_out_of_range",
     "radar_unknown_frame", "radar_non_finite")}
 _isfinite = math.isfinite
-_cos, _sin, _radians = math.cos, math.sin, math.radians
+_cos, _sin = math.cos, math.sin
+#: math.radians(x) is x * (pi / 180) in one C multiplication (CPython's mathmodule.c), so this
+#: gives the same floats without a call per report.
+_DEG_TO_RAD = math.pi / 180.0
 
 
 def adsb_to_report(msg: AdsbVehicle, home: GeoOrigin, now: float) -> TrafficReport | Refused:
@@ -114,7 +117,7 @@ def adsb_to_report(msg: AdsbVehicle, home: GeoOrigin, now: float) -> TrafficRepo
             _isfinite(lat) and _isfinite(lon) and _isfinite(alt_amsl) and _isfinite(hdg_deg) and _isfinite(speed)
             and _isfinite(v_up)):
         return _REFUSED["adsb_non_finite"]
-    if abs(lat) > 90.0 or abs(lon) > 180.0:
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):  # abs(lat) > 90 or abs(lon) > 180 (finite here)
         return _REFUSED["adsb_out_of_range"]
     # local_from_geodetic, inlined (the same expressions, so the same floats).
     if home is not _last_home[0]:
@@ -125,10 +128,10 @@ def adsb_to_report(msg: AdsbVehicle, home: GeoOrigin, now: float) -> TrafficRepo
     vel_ok = flags & _VALID_VELOCITY == _VALID_VELOCITY
     emitter = msg.emitter_type
     stationary = emitter == ADSB_EMITTER_TYPE_POINT_OBSTACLE
-    hdg = _radians(hdg_deg)
+    hdg = hdg_deg * _DEG_TO_RAD  # math.radians(hdg_deg)
     v = speed if vel_ok else 0.0
     report = _new(TrafficReport)
-    _set_dict(report, "__dict__", {
+    _set_dict(report, {
         "t_s": now - float(msg.tslc_s), "source": "adsb", "track_id": int(icao), "north_m": north,
         "east_m": east, "alt_m": alt_amsl - alt0, "v_north_mps": v * _cos(hdg),
         "v_east_mps": v * _sin(hdg), "v_up_mps": v_up if vel_ok else 0.0,
@@ -148,7 +151,7 @@ def radar_to_report(msg: ObstacleDistance3d, now: float) -> TrafficReport | Refu
     if not (_isfinite(x) and _isfinite(y) and _isfinite(z)):
         return _REFUSED["radar_non_finite"]
     report = _new(TrafficReport)
-    _set_dict(report, "__dict__", {
+    _set_dict(report, {
         "t_s": now, "source": "radar", "track_id": int(msg.obstacle_id), "north_m": x, "east_m": y, "alt_m": -z,
         "v_north_mps": 0.0, "v_east_mps": 0.0, "v_up_mps": 0.0, "velocity_valid": False, "callsign": "",
         "emitter_type": None, "stationary": False,

@@ -209,7 +209,7 @@ class Bus:
             return
         self.published += len(msgs)
         kind = type(msgs[0])
-        if all(type(m) is kind for m in msgs):
+        if len(set(map(type, msgs))) == 1:  # (in C: no generator step per message)
             # One kind (a datagram of ADS-B reports, the flood case): each subscriber's filter
             # is asked once, not once per message.
             self._latest[kind] = msgs[-1]

@@ -147,12 +147,48 @@ class Transport:
         self.on_data(data, peer)
 
 
+#: Datagrams handled per readiness callback at most. asyncio's datagram transport reads one
+#: datagram per callback, so a flood costs a loop iteration (selector poll, callback, and a
+#: wake-up of each subscriber's reader) per datagram, comparable to decoding its ~28 ADS-B
+#: frames. The protocol reads on while the socket has more, up to this many: the same
+#: datagrams in the same order, in fewer iterations; other tasks (the planner's timer) wait at
+#: most one such callback (~220 reports, about a millisecond of decoding). Not more: the
+#: messages of one drained burst wait in the bus queues until the intake runs, and beyond
+#: ~300 of them the garbage collector's young generation (700 objects) fills and collects
+#: while they wait (measured: 16 datagrams a callback cost 40 collections per 20,000 reports,
+#: 8 cost one).
+DRAIN_DATAGRAMS = 8
+#: recvfrom buffer size, as asyncio's datagram transport (``max_size``).
+MAX_DATAGRAM_BYTES = 256 * 1024
+
+
 class _DatagramProtocol(asyncio.DatagramProtocol):
-    def __init__(self, owner: "_UdpBase") -> None:
+    def __init__(self, owner: "_UdpBase", sock: socket.socket) -> None:
         self.owner = owner
+        self._recvfrom = sock.recvfrom  # the transport's own (non-blocking) socket
+        self._transport: asyncio.BaseTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self._transport = transport
 
     def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.owner._datagram(data, addr)
+        owner = self.owner
+        owner._datagram(data, addr)
+        # Read on while datagrams are waiting (see DRAIN_DATAGRAMS), handling each, and any
+        # error, exactly as the transport's own read would (asyncio's _read_ready).
+        t = self._transport
+        recvfrom = self._recvfrom
+        for _ in range(DRAIN_DATAGRAMS - 1):
+            if t is None or t.is_closing():
+                return
+            try:
+                data, addr = recvfrom(MAX_DATAGRAM_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return  # drained: the selector calls us again when more arrive
+            except OSError as exc:
+                self.error_received(exc)
+                return
+            owner._datagram(data, addr)
 
     def error_received(self, exc: Exception) -> None:
         self.owner.stats.send_errors += 1  # e.g. ICMP port unreachable on udpout
@@ -227,7 +263,7 @@ class UdpInTransport(_UdpBase):
             raise LinkError(f"cannot listen on {self.url}: {exc.strerror or exc}") from None
         self._local = sock.getsockname()
         loop = asyncio.get_running_loop()
-        self._transport, _ = await loop.create_datagram_endpoint(lambda: _DatagramProtocol(self), sock=sock)
+        self._transport, _ = await loop.create_datagram_endpoint(lambda: _DatagramProtocol(self, sock), sock=sock)
 
     def local_url(self) -> str:
         if self._local is None:
@@ -265,7 +301,7 @@ class UdpOutTransport(_UdpBase):
             raise LinkError(f"cannot send to {self.url}: {exc.strerror or exc}") from None
         self._remote = addr
         loop = asyncio.get_running_loop()
-        self._transport, _ = await loop.create_datagram_endpoint(lambda: _DatagramProtocol(self), sock=sock)
+        self._transport, _ = await loop.create_datagram_endpoint(lambda: _DatagramProtocol(self, sock), sock=sock)
 
     def send(self, data: bytes) -> None:
         self._sendto(data, None)

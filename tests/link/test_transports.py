@@ -195,3 +195,44 @@ def test_signed_link_end_to_end(tmp_path):
     bad.write_bytes(b"123")
     with pytest.raises(LinkError, match=f"{bad}: expected 32 raw bytes"):
         load_signing_key(bad)
+
+
+def test_udp_datagrams_waiting_together_are_drained_in_order(monkeypatch):
+    """The datagram protocol reads on while the socket has datagrams (link.DRAIN_DATAGRAMS per
+    readiness callback at most): every datagram arrives, once, in order, and no callback takes
+    more than the cap."""
+    import socket
+
+    from companion.mavlink.codec import AdsbVehicle
+    from companion.runtime import link
+
+    per_callback: list[int] = []
+    original = link._DatagramProtocol.datagram_received
+
+    def counting(self, data, addr):
+        before = self.owner.stats.chunks_in
+        original(self, data, addr)
+        per_callback.append(self.owner.stats.chunks_in - before)
+
+    monkeypatch.setattr(link._DatagramProtocol, "datagram_received", counting)
+
+    async def go():
+        async with Connection("udpin:127.0.0.1:0", system_id=1, component_id=196) as conn:
+            port = parse_url(conn.local_url()).port
+            sub = conn.bus.subscribe([AdsbVehicle], maxsize=1000)
+            s = Sender(system_id=1, component_id=1)
+            tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            n = 3 * link.DRAIN_DATAGRAMS + 5
+            for k in range(n):  # all queued in the socket before the loop runs again
+                tx.sendto(s.encode(AdsbVehicle(icao_address=k + 1, lat_deg=1.0, lon_deg=2.0, flags=3)),
+                          ("127.0.0.1", port))
+            got = []
+            while len(got) < n:
+                got += await asyncio.wait_for(sub.get_batch(1000), 2)
+            tx.close()
+            assert [m.icao_address for m in got] == list(range(1, n + 1))
+            assert conn.transport.stats.chunks_in == n and conn.parser_totals()["seq_gaps"] == 0
+            assert sum(per_callback) == n and max(per_callback) <= link.DRAIN_DATAGRAMS
+            assert len(per_callback) < n  # several datagrams per callback: the drain ran
+
+    asyncio.run(go())

@@ -328,3 +328,22 @@ def test_table_stays_consistent_under_arbitrary_reports(reports: list[TrafficRep
     # Every report is accounted for exactly once: taken, refused with a reason, or recognised as
     # the same report heard twice (PX4's forwarded copy and its re-emission).
     assert c["accepted"] + rejected + c["duplicate_reports"] == len(reports)
+
+
+def test_a_same_time_report_of_a_shadowed_position_is_counted_once() -> None:
+    """Found by the property test above: a report at the time of its track's last fix, far from
+    it, goes to the shadow track; a second such report was counted ``rejected_old`` by both the
+    track and its shadow (one report, two rejections)."""
+    tr = Tracker(dataclasses.replace(CFG, max_tracks=2))
+
+    def rep(alt_m: float) -> TrafficReport:
+        return TrafficReport(t_s=0.0, source="adsb", track_id=1, north_m=0.0, east_m=0.0, alt_m=alt_m, v_north_mps=0.0,
+                             v_east_mps=0.0, v_up_mps=0.0, velocity_valid=False)
+
+    reports = [rep(0.0), rep(161.0), rep(161.0)]
+    for r in reports:
+        tr.update(r, now=0.0)
+    c = tr.counters
+    assert c["accepted"] == 1 and c["rejected_old"] == 2 and c["shadow_tracks"] == 1
+    rejected = sum(v for k, v in c.items() if k.startswith("rejected_")) + c["own_echo"]
+    assert c["accepted"] + rejected + c["duplicate_reports"] == len(reports)
