@@ -362,3 +362,27 @@ def test_service_names_a_bad_backend_setting_and_starts_with_a_good_one(tmp_path
         assert "Traceback" not in out and needle in out and "'numpy'" in out, out
     else:
         assert needle in out and "detection backend" in out, out
+
+
+def test_compiled_box_pairs_select_exactly_the_numpy_box_test(numba_kernel):
+    """The planner's segment/track box test (compiled) against the whole-array expression,
+    on random pairs with many near the box edges and some NaN velocities (never selected)."""
+    rng = np.random.default_rng(11)
+    U, N = 37, 53
+    t0, dur = rng.uniform(0, 60, U), rng.uniform(0.5, 20, U)
+    p0, v = rng.uniform(-2000, 2000, (3, U)), rng.uniform(-30, 30, (3, U))
+    pc, vc = rng.uniform(-2000, 2000, (3, N)), rng.uniform(-40, 40, (3, N))
+    vc[:, 5] = np.nan
+    ext = tuple(rng.uniform(100, 1500, N) for _ in range(3))
+    want = np.ones((U, N), bool)
+    for ax in range(3):
+        r0 = (vc[ax][None, :] * t0[:, None] + pc[ax][None, :]) - p0[ax][:, None]
+        r1 = (vc[ax][None, :] - v[ax][:, None]) * dur[:, None] + r0
+        want &= (np.minimum(r0, r1) < ext[ax][None, :]) & (np.maximum(r0, r1) > -ext[ax][None, :])
+    seg, n = np.empty(U * N, np.intp), np.empty(U * N, np.intp)
+    for a0, a1 in ((0, 1), (1, 0)):
+        q = detection.compiled_box_pairs(t0, dur, p0, v, pc, vc, ext, a0, a1, seg, n, backend="numba")
+        u_w, n_w = np.nonzero(want)  # C order of (segment, track)
+        assert q == u_w.size > 0
+        assert np.array_equal(seg[:q], u_w) and np.array_equal(n[:q], n_w)
+    assert detection.compiled_box_pairs(t0, dur, p0, v, pc, vc, ext, 0, 1, seg, n, backend="numpy") is None

@@ -85,6 +85,7 @@ __all__ = [
     "Cpa",
     "SafetyVolume",
     "closest_approach",
+    "compiled_box_pairs",
     "detect_conflicts",
     "default_backend",
     "entry_exit_rows",
@@ -176,7 +177,32 @@ def warm_up(backend: str | None = None) -> str:
         detect_conflicts(own, own, pos, vel, vol, 30.0, np.ones(2), backend=name)
         entry_exit_rows(pos.T.copy(), vel.T.copy(), vol, 30.0, 1.0, backend=name)
         entry_exit_rows(pos.T.copy(), vel.T.copy(), vol, np.full(2, 30.0), np.ones(2), backend=name)
+    if k is not None:
+        seg, n = np.empty(4, np.intp), np.empty(4, np.intp)
+        compiled_box_pairs(np.zeros(2), np.ones(2), np.zeros((3, 2)), np.zeros((3, 2)), pos.T.copy(), vel.T.copy(),
+                           (np.ones(2), np.ones(2), np.ones(2)), 0, 1, seg, n, backend=name)
     return name
+
+
+def compiled_box_pairs(
+    t0_s: NDArray[np.float64], dur_s: NDArray[np.float64], p0_ned: NDArray[np.float64], v_ned: NDArray[np.float64],
+    pos_ned: NDArray[np.float64], vel_ned: NDArray[np.float64], ext_m: tuple[NDArray[np.float64], ...], a0: int, a1: int,
+    out_seg: NDArray[np.intp], out_n: NDArray[np.intp], *, backend: str | None = None,
+) -> int | None:
+    """The planner's segment/track box test on the compiled backend, or None when the backend
+    (``backend``, None: :func:`default_backend`) is numpy (the caller then runs its own numpy
+    form, which selects exactly the same pairs). Segments: ``t0_s``, ``dur_s`` (U,); start
+    ``p0_ned`` and velocity ``v_ned`` (3, U). Tracks: ``pos_ned``, ``vel_ned`` (3, N) at now;
+    ``ext_m`` three (N,) half-widths (m); ``a0``, ``a1`` the horizontal axes in test order.
+    Writes the passing pairs in C order of (segment, track) into ``out_seg``/``out_n`` (int,
+    capacity ``U * N``) and returns their count. Inputs are not validated (a hot path of the
+    planner's own, whose arrays it builds)."""
+    k = _kernel(backend)
+    if k is None:
+        return None
+    e0, e1, e2 = (_c_array(np.asarray(e, dtype=np.float64)) for e in ext_m)
+    return int(k.box_pairs_kernel(_c_array(t0_s), _c_array(dur_s), _c_array(p0_ned), _c_array(v_ned), _c_array(pos_ned),
+                                  _c_array(vel_ned), e0, e1, e2, int(a0), int(a1), out_seg, out_n))
 
 
 def _c_array(a: NDArray) -> NDArray:

@@ -52,8 +52,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
-    "KIND_CYLINDER", "KIND_SPHERE", "KIND_SPHEROID", "ROWS", "SCRATCH_ROWS", "cache_misses", "conflicts_kernel", "cpa_kernel",
-    "entry_exit_kernel",
+    "KIND_CYLINDER", "KIND_SPHERE", "KIND_SPHEROID", "ROWS", "SCRATCH_ROWS", "box_pairs_kernel", "cache_misses",
+    "conflicts_kernel", "cpa_kernel", "entry_exit_kernel",
 ]
 
 # Volume codes (runtime arguments, so that one compiled kernel serves every volume).
@@ -437,7 +437,48 @@ def entry_exit_kernel(
     return True
 
 
+@_jit
+def box_pairs_kernel(
+    t0: NDArray[np.float64], dur: NDArray[np.float64], p0: NDArray[np.float64], v: NDArray[np.float64],
+    pc: NDArray[np.float64], vc: NDArray[np.float64], e0: NDArray[np.float64], e1: NDArray[np.float64],
+    e2: NDArray[np.float64], a0: int, a1: int, out_seg: NDArray[np.int64], out_n: NDArray[np.int64],
+) -> int:
+    """The planner's box test (companion/planner/clearance.py, ``_near_pairs``) for every pair
+    of ``U`` segments and ``N`` tracks: writes the pairs ``(u, n)`` that pass on all three axes,
+    in C order of ``(u, n)``, into ``out_seg``/``out_n`` (capacity ``U * N``) and returns how
+    many. Segments: ``t0``/``dur`` (U,) s, ``p0``/``v`` (3, U) start and velocity (NED m, m/s);
+    tracks ``pc``/``vc`` (3, N) at now; ``e0``/``e1``/``e2`` (N,) the box half-widths per axis
+    (m); ``a0``, ``a1``: the horizontal axes in the order to test them (the other axis, 2, is
+    tested last; the three tests are ANDed, so the order only changes the speed).
+
+    Per axis, as the numpy path: ``r0 = ((v_n t0) + p_n) - p0``, ``r1 = ((v_n - v_seg) dur) +
+    r0``, in: ``min(r0, r1) < e`` and ``max(r0, r1) > -e`` (numpy's NaN-propagating min/max):
+    the same operations on the same operands, so exactly the same pairs."""
+    U = t0.shape[0]
+    N = pc.shape[1]
+    q = 0
+    for u in range(U):
+        t, d = t0[u], dur[u]
+        for n in range(N):
+            ok = True
+            for j in range(3):
+                ax = a0 if j == 0 else (a1 if j == 1 else 2)
+                e = e0[n] if ax == 0 else (e1[n] if ax == 1 else e2[n])
+                vn = vc[ax, n]
+                r0 = (vn * t + pc[ax, n]) - p0[ax, u]
+                r1 = (vn - v[ax, u]) * d + r0
+                if not (_np_min(r0, r1) < e and _np_max(r0, r1) > -e):
+                    ok = False
+                    break
+            if ok:
+                out_seg[q] = u
+                out_n[q] = n
+                q += 1
+    return q
+
+
 def cache_misses() -> int:
     """How many kernel signatures this process compiled rather than loaded from numba's cache
     (0 once the cache is warm); for reports such as ``python -m bench.detect``."""
-    return sum(sum(fn.stats.cache_misses.values()) for fn in (conflicts_kernel, cpa_kernel, entry_exit_kernel))
+    return sum(sum(fn.stats.cache_misses.values())
+               for fn in (conflicts_kernel, cpa_kernel, entry_exit_kernel, box_pairs_kernel))

@@ -37,6 +37,12 @@ bit:
   buffers. Fresh arrays of a few hundred KB were handed back to the OS and faulted in again
   each cycle (about 350 page faults per cycle at 100 conflicting of 1,000 tracks; none now).
 
+With the compiled detection backend (numba, ``COMPANION_KERNEL``), the box test over every
+(distinct segment, track) pair is one compiled loop instead
+(:func:`companion.core.detection.compiled_box_pairs`: the same arithmetic per pair, so the same
+pairs in the same order), about a fifth of a planning cycle less at 100 conflicting of 1,000
+tracks; the numpy form below stays for the numpy backend.
+
 Every quantity is computed with the same floating-point operations in the same order as the
 plain whole-array expressions it replaces, so the selected pairs and every figure are
 bit-identical to them (``tests/planner/test_clearance_equivalence.py`` keeps that reference and
@@ -51,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from companion.core.detection import SafetyVolume, entry_exit_rows
+from companion.core.detection import SafetyVolume, compiled_box_pairs, entry_exit_rows
 from companion.planner.trajectory import Segments
 
 NEAR_FACTOR = 2.0  # boxes this many volume extents wide are examined exactly
@@ -273,6 +279,29 @@ def _near_pairs(
         N = tracks.size
     a0 = 0 if np.ptp(p0l[0]) >= np.ptp(p0l[1]) else 1
     a1 = 1 - a0
+    seg_out = buf(2, U * N, np.intp)
+    n_out = buf(3, U * N, np.intp)
+    Q = compiled_box_pairs(t0l, durl, p0l, vl, pc, vc, ext, a0, a1, seg_out, n_out)
+    if Q is not None:
+        # The compiled box test (the numba backend): one pass over every pair, the same
+        # arithmetic, so the same pairs in the same order; their figures below are the same
+        # gathers and operations as the numpy form's.
+        if Q == 0:
+            return _NO_PAIRS
+        seg_q, n_q = seg_out[:Q], n_out[:Q]
+        r = buf(32, 3 * Q).reshape(3, Q)
+        w = buf(33, 3 * Q).reshape(3, Q)
+        t0p2 = np.take(t0l, seg_q, out=buf(35, Q))
+        durp2 = np.take(durl, seg_q, out=buf(36, Q))
+        g = buf(34, Q)
+        for ax in range(3):
+            vn = np.take(vc[ax], n_q, out=w[ax])
+            np.multiply(vn, t0p2, out=r[ax])
+            r[ax] += np.take(pc[ax], n_q, out=g)
+            r[ax] -= np.take(p0l[ax], seg_q, out=g)
+            w[ax] -= np.take(vl[ax], seg_q, out=g)
+        return _expand(seg_q, n_q if tracks is None else np.take(tracks, n_q, out=buf(37, Q, np.intp)), r, w, t0p2,
+                       durp2, live, live_seg, U, S)
 
     # first axis, every (distinct segment, track) pair, in blocks of whole segment rows
     rows_blk = max(1, _BLOCK // N)
@@ -374,7 +403,18 @@ def _near_pairs(
     for ax in range(3):
         np.take(vc[ax], n_q, out=w[ax])
         w[ax] -= np.take(vl[ax], seg_q, out=g)
-    # every triple: each live segment's pairs, live segments in order (so C order of (k, s, n))
+    return _expand(seg_q, n_all, r, w, np.take(t0p2, sel, out=buf(35, Q)), np.take(durp2, sel, out=buf(36, Q)),
+                   live, live_seg, U, S)
+
+
+def _expand(
+    seg_q: NDArray[np.intp], n_q: NDArray[np.intp], r: NDArray[np.float64], w: NDArray[np.float64],
+    t0_q: NDArray[np.float64], dur_q: NDArray[np.float64], live: NDArray[np.intp], live_seg: NDArray[np.intp],
+    U: int, S: int,
+) -> _Pairs:
+    """:class:`_Pairs` from the ``Q`` selected pairs (distinct segment ``seg_q``, track
+    ``n_q`` in the caller's numbering; ``r``, ``w`` (3, Q); ``t0_q``, ``dur_q``), with every
+    triple: each live segment's pairs, live segments in order (so C order of (k, s, n))."""
     cnt = np.bincount(seg_q, minlength=U)
     off = np.cumsum(cnt) - cnt  # first pair of each distinct segment
     lens = cnt[live_seg]
@@ -382,8 +422,8 @@ def _near_pairs(
     expand = np.repeat(off[live_seg] - (np.cumsum(lens) - lens), lens)
     expand += _arange(P)
     live_k = live // S
-    return _Pairs(n=n_all, seg=seg_q, t0_s=np.take(t0p2, sel, out=buf(35, Q)), dur_s=np.take(durp2, sel, out=buf(36, Q)),
-                  r=r, w=w, expand=expand, k=np.repeat(live_k, lens), live_seg=live_seg, live_k=live_k, n_seg=U)
+    return _Pairs(n=n_q, seg=seg_q, t0_s=t0_q, dur_s=dur_q, r=r, w=w, expand=expand, k=np.repeat(live_k, lens),
+                  live_seg=live_seg, live_k=live_k, n_seg=U)
 
 
 def check(
