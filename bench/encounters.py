@@ -67,6 +67,14 @@ def _p(x: float | None) -> str:
     return "n/a" if x is None else f"{100 * x:.2f}%"
 
 
+def _transfers(m: dict[str, Any]) -> str:
+    """Mission transfers (uploads + restores) per manoeuvred encounter; the single-threat target
+    is one avoidance and one restore, so '> 2' is the share that needed more."""
+    if m.get("transfers_per_manoeuvred") is None:
+        return "n/a"
+    return f"{m['transfers_per_manoeuvred']:.2f}, {m['transfers_max']}; {_e(m['over_two_transfers'], True)}"
+
+
 def markdown(res: dict[str, Any], command: str = "") -> str:
     per = res.get("n_per_variant")
     counts = ", ".join(f"{n} {v}" for v, n in per.items()) if per else f"{res['n']} encounters per variant"
@@ -77,15 +85,17 @@ def markdown(res: dict[str, Any], command: str = "") -> str:
     lines += [f"NMAC: 152.4 m horizontal and 30.5 m vertical. Safety volume: {sv['kind']} RS {sv['radius_m']} m. "
               "Intervals 95 % (Wilson; rule of three for zero events; paired bootstrap for ratios).", ""]
     hdr = ("| variant | strategy | unequipped NMAC | risk ratio | LoS ratio | nuisance rate | flicker/enc | "
-           "reversals/enc | path extra median / p95 | max dev median / p95 | incomplete |")
-    lines += [hdr, "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "reversals/enc | path extra median / p95 | max dev median / p95 | incomplete | "
+           "transfers / manoeuvred enc. (mean, max; > 2) |")
+    lines += [hdr, "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for v, entry in res["variants"].items():
         for s, m in entry["metrics"].items():
             lines.append(
                 f"| {v} | {s} | {m['nmac_unequipped']['k']}/{m['encounters']} | {_e(m['risk_ratio'])} | "
                 f"{_e(m['los_ratio'])} | {_e(m['nuisance_rate'], True)} | {m['flicker_per_encounter']:.3f} | "
                 f"{m['reversals_per_encounter']:.3f} | {_p(m['path_extra_median'])} / {_p(m['path_extra_p95'])} | "
-                f"{m['max_dev_median_m']:.0f} / {m['max_dev_p95_m']:.0f} m | {_e(m['incomplete_rate'], True)} |")
+                f"{m['max_dev_median_m']:.0f} / {m['max_dev_p95_m']:.0f} m | {_e(m['incomplete_rate'], True)} | "
+                f"{_transfers(m)} |")
     lines.append("")
     st = res["variants"].get("straight")
     if st and st["targets"]:

@@ -83,10 +83,12 @@ def markdown(res: dict[str, Any], command: str = "") -> str:
         lines += [f"Command: `{command}`", ""]
     lines += ["Success = true separation never below RS (150 m) and mission completed within 2x the nominal time. "
               "Success with 95 % interval (Wilson; rule of three at 0 % or 100 %); path extra = flown / nominal - 1; "
-              "dev = largest lateral deviation from the route.", ""]
+              "dev = largest lateral deviation from the route; transfers = mission transfers per arena "
+              "(avoidance uploads plus restores; target <= 4 in an obstacle field).", ""]
     hdr = "| stationary | moving | arenas | " + " | ".join(f"{s} success" for s in strategies) + " | " + \
           " | ".join(f"{s} LoS / incompl." for s in strategies if s != "none") + " | " + \
-          " | ".join(f"{s} path extra mean / p95, dev mean / p95" for s in strategies if s != "none") + " |"
+          " | ".join(f"{s} path extra mean / p95, dev mean / p95" for s in strategies if s != "none") + " | " + \
+          " | ".join(f"{s} transfers median / max" for s in strategies if s != "none") + " |"
     lines += [hdr, "|" + "---|" * (hdr.count("|") - 1)]
     for row in res["rows"]:
         cells = [str(row["stationary"]), str(row["moving"]), str(row[strategies[0]]["arenas"])]
@@ -101,6 +103,11 @@ def markdown(res: dict[str, Any], command: str = "") -> str:
                 r = row[s]
                 cells.append(f"{100 * r['path_extra_mean']:.1f}% / {100 * (r['path_extra_p95'] or 0):.1f}%, "
                              f"{r['max_dev_mean_m']:.0f} / {r['max_dev_p95_m'] or 0:.0f} m")
+        for s in strategies:
+            if s != "none":
+                r = row[s]
+                cells.append(f"{r['transfers_median']:.0f} / {r['transfers_max']}" if r.get("transfers_median") is not None
+                             else "n/a")
         lines.append("| " + " | ".join(cells) + " |")
     orows = [r for r in res["rows"] if r.get("oracle") and any(v is not None for v in r["oracle"].values())]
     if orows:

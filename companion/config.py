@@ -79,12 +79,13 @@ class SafetyConfig:
     corrective_s: float = 35.0  # ... corrective
     warning_s: float = 20.0  # ... warning
     hysteresis_s: float = 3.0  # a level drops only once time to entry exceeds its threshold by this
+    clear_dwell_s: float = 3.0  # 'clear' (and forgetting a track's alert) only after this long without a threat
 
     def __post_init__(self) -> None:
         for name in ("radius_m", "height_m", "lookahead_s"):
             v = getattr(self, name)
             _check(v > 0 and math.isfinite(v), name, f"must be a finite number > 0, got {v}")
-        for name in ("horizontal_margin_m", "vertical_margin_m", "hysteresis_s"):
+        for name in ("horizontal_margin_m", "vertical_margin_m", "hysteresis_s", "clear_dwell_s"):
             v = getattr(self, name)
             _check(v >= 0 and math.isfinite(v), name, f"must be a finite number >= 0, got {v}")
         _check(
@@ -174,6 +175,12 @@ class PlannerConfig:
     side_change_penalty: float = 0.3  # cost (in fractions of the nominal leg) of reversing sides
     clear_margin_s: float = 5.0  # threats must be diverging for this long before restoring
     margin_m: float = 30.0  # path-following allowance added to RS in planned clearances (and the seed's offset)
+    # The manoeuvre trigger's allowance: with no plan active, ``optimal`` manoeuvres only when the
+    # route as flown enters the volume inflated by sigma_factor * sigma + alert_margin_m. The route
+    # is what the vehicle flies, so no path-following allowance is needed there; margin_m still
+    # applies to every plan, to keeping and restoring one, and to the threat report (a traffic
+    # advisory without a manoeuvre). alert_margin_m >= margin_m is the trigger of margin_m.
+    alert_margin_m: float = 0.0
     sigma_factor: float = 2.0  # the volume is inflated by this many track 1-sigma uncertainties
     commit_extra_m: float = 20.0  # a new plan must clear a volume inflated this much more (margin hysteresis)...
     commit_growth_mps: float = 1.0  # ... plus this much per second of prediction (track velocity error)
@@ -199,6 +206,8 @@ class PlannerConfig:
         _check(self.max_side_tracks >= 1, "max_side_tracks", f"must be >= 1, got {self.max_side_tracks}")
         _check(0 < self.cycle_hz <= 50, "cycle_hz", f"must be in (0, 50], got {self.cycle_hz}")
         _check(self.margin_m >= 0 and math.isfinite(self.margin_m), "margin_m", f"must be a finite number >= 0, got {self.margin_m}")
+        _check(self.alert_margin_m >= 0 and math.isfinite(self.alert_margin_m), "alert_margin_m",
+               f"must be a finite number >= 0, got {self.alert_margin_m}")
         _check(
             self.sigma_factor >= 0 and math.isfinite(self.sigma_factor),
             "sigma_factor",

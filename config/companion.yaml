@@ -24,6 +24,7 @@ safety:
   corrective_s: 35.0          #   ... corrective
   warning_s: 20.0             #   ... warning
   hysteresis_s: 3.0           # a level drops only when time to entry exceeds its threshold by this
+  clear_dwell_s: 3.0          # 'clear' only after this long with no threat (one alert, not many, at the volume's edge)
 
 vehicle:
   type: fixed_wing            # fixed_wing | multirotor
@@ -46,6 +47,8 @@ planner:
   side_change_penalty: 0.3    # extra cost for reversing the side already committed to
   clear_margin_s: 5.0         # threats must be behind and diverging this long before restoring
   margin_m: 30.0              # path-following allowance added to RS in planned clearances (and the seed's offset)
+  alert_margin_m: 0.0         # optimal manoeuvres only when the route enters RS + sigma_factor*sigma + this
+                              #   (a pass between that and margin_m is a traffic advisory, no manoeuvre)
   sigma_factor: 2.0           # the safety volume is inflated by this many track 1-sigma uncertainties
   commit_extra_m: 20.0        # a new plan must clear a volume inflated this much more (margin hysteresis)...
   commit_growth_mps: 1.0      # ...plus this much per second of prediction (track velocity error)

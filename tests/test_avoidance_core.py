@@ -107,3 +107,28 @@ def test_mission_completed_on_our_avoidance_hands_the_operator_mission_back() ->
     assert done.change.current_seq == len(operator_mission()) - 1  # the operator's last item
     again = c.cycle(t + 60.5, own_at(t + 60.5), vehicle_current_seq=len(r.change.items) - 1, mission_complete=True)
     assert again.change is None  # one restore in flight is enough
+
+
+def test_a_threat_at_the_volume_edge_is_one_alert_not_many() -> None:
+    """A track that drops in and out of the threats every cycle (its uncertainty grows between
+    reports) raises one threat event; 'clear' comes only after clear_dwell_s without a threat."""
+    from companion.core.model import ThreatLevel
+    from companion.planner import Decision, ThreatInfo
+
+    cfg = CompanionConfig()
+    core = AvoidanceCore(cfg, home=HOME)
+    th = ThreatInfo(track_id=7, is_radar=False, level=ThreatLevel.ADVISORY, t_cpa_s=50.0, d_cpa_m=200.0,
+                    horizontal_cpa_m=200.0, vertical_cpa_m=0.0, t_entry_s=45.0)
+    on = Decision(action="none", plan=None, threats=(th,), level=ThreatLevel.ADVISORY)
+    off = Decision(action="none", plan=None, threats=(), level=ThreatLevel.NONE)
+    kinds = []
+    t = 0.0
+    for k in range(20):  # in, out, in, out ... every 0.5 s for 10 s
+        kinds += [e.TYPE for e in core._threat_events(t, on if k % 2 == 0 else off)]
+        t += 0.5
+    assert kinds == ["threat"]
+    for _ in range(int(cfg.safety.clear_dwell_s / 0.5) + 1):  # then gone for good
+        kinds += [e.TYPE for e in core._threat_events(t, off)]
+        t += 0.5
+    assert kinds == ["threat", "clear"]
+    assert [e.TYPE for e in core._threat_events(t, on)] == ["threat"]  # a new alert after the clear

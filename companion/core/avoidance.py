@@ -101,8 +101,10 @@ class AvoidanceCore:
         self.operator_items: list[MissionItem] | None = None
         self.active: SplicedMission | None = None
         self.wanted: MissionChange | None = None  # handed out, not yet applied
-        self.levels: dict[tuple[bool, int], ThreatLevel] = {}
+        self.levels: dict[tuple[bool, int], ThreatLevel] = {}  # last reported level per track
+        self._last_seen: dict[tuple[bool, int], float] = {}  # when each was last a threat
         self.overall = ThreatLevel.NONE
+        self._none_since: float | None = None  # no threat since then, 'clear' not yet reported
         self.avoidances = 0
         self.last_decision: Decision | None = None
 
@@ -247,6 +249,7 @@ class AvoidanceCore:
         frame is void)."""
         self.tracker.reset()
         self.levels = {}
+        self._last_seen = {}
 
     def rebase_home(self, home: GeoOrigin) -> None:
         """A new home re-bases the local frame; tracks are in the old one, so they go."""
@@ -273,20 +276,37 @@ class AvoidanceCore:
 
     # ------------------------------------------------------------------ events
     def _threat_events(self, now: float, decision: Decision) -> list[Event]:
+        """A threat event when a track's level rises, a clear event once nothing has been a
+        threat for ``safety.clear_dwell_s``. A track that drops out of the threats is remembered
+        at its last level for the dwell: a pass at the edge of the inflated volume goes in and
+        out as the track's uncertainty changes between reports, and is one alert, not many."""
         out: list[Event] = []
-        seen: dict[tuple[bool, int], ThreatLevel] = {}
+        dwell = self.cfg.safety.clear_dwell_s
+        current: set[tuple[bool, int]] = set()
         for th in decision.threats:
             key = (th.is_radar, th.track_id)
-            seen[key] = th.level
-            if th.level > self.levels.get(key, ThreatLevel.NONE):
+            current.add(key)
+            self._last_seen[key] = now
+            raised = th.level > self.levels.get(key, ThreatLevel.NONE)
+            self.levels[key] = th.level
+            if raised:
                 out.append(ThreatEvent(
                     t_s=now, track_id=th.track_id, is_radar=th.is_radar, level=th.level.name.lower(),
                     t_cpa_s=json_float(th.t_cpa_s), d_cpa_m=json_float(th.d_cpa_m),
                     horizontal_cpa_m=json_float(th.horizontal_cpa_m), vertical_cpa_m=json_float(th.vertical_cpa_m),
                     t_entry_s=json_float(th.t_entry_s),
                 ))
-        self.levels = seen
-        if decision.level == ThreatLevel.NONE and self.overall != ThreatLevel.NONE:
-            out.append(ClearEvent(t_s=now))
-        self.overall = decision.level
+        for key in [k for k in self.levels if k not in current and now - self._last_seen.get(k, -math.inf) > dwell]:
+            del self.levels[key]
+            self._last_seen.pop(key, None)
+        if decision.level != ThreatLevel.NONE:
+            self._none_since = None
+            self.overall = decision.level
+        elif self.overall != ThreatLevel.NONE:
+            if self._none_since is None:
+                self._none_since = now
+            if now - self._none_since >= dwell:
+                out.append(ClearEvent(t_s=now))
+                self.overall = ThreatLevel.NONE
+                self._none_since = None
         return out

@@ -7,8 +7,14 @@ encounter horizon.
 
 **Trigger.** The *nominal* trajectory is "rejoin the route now" (straight back onto the route
 at a 50-degree intercept, then the route, at cruise speed). It is checked in time against every
-(pre-filtered) track with the volume inflated by ``sigma_factor * sigma + margin_m``. No entry
-within ``H`` and no plan active: action ``none``.
+(pre-filtered) track with the volume inflated by ``sigma_factor * sigma + margin_m``: an entry
+within ``H`` is a threat (reported). With no plan active, a manoeuvre starts only when the
+nominal trajectory also enters the smaller *alert volume* within ``H``, inflated by
+``sigma_factor * sigma + planner.alert_margin_m`` (default 0: the route is what the vehicle
+flies, so the trigger needs the tracks' uncertainty but no path-following allowance). A
+predicted pass between the two is a traffic advisory without a manoeuvre, which is most of what
+the nuisance rate counted. No entry, or no plan and no alert: action ``none``. Plans, and
+keeping and restoring them, use ``margin_m`` throughout.
 
 **Candidates** (all in one vectorised check, ``(K candidates, S segments, N tracks)``):
 
@@ -692,7 +698,7 @@ class OptimalPlanner:
         threats, level = threat_report(own, ta, nominal_entry, self.alerts, self.cfg.safety)
 
         if self.plan is None:
-            if nominal_clear:
+            if nominal_clear or not self._route_alerts(segs, ta):
                 return Decision(action="none", plan=None, threats=threats, level=level)
             return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin)
 
@@ -719,6 +725,17 @@ class OptimalPlanner:
             self._end_plan()
             return Decision(action="restore", plan=None, threats=threats, level=level)
         return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin)
+
+    def _route_alerts(self, segs, ta: TrackArrays) -> bool:  # noqa: ANN001
+        """Whether the nominal trajectory (row 0 of ``segs``, already known to enter the volume
+        inflated by ``margin_m``) enters, within ``H``, the smaller *alert* volume: inflated by
+        the tracks' uncertainty plus ``planner.alert_margin_m`` only. A predicted pass between
+        the two is a traffic advisory (reported as a threat) but no manoeuvre."""
+        pc = self.cfg.planner
+        if pc.alert_margin_m >= pc.margin_m:
+            return True
+        clr = check(segs.take(np.zeros(1, np.int64)), ta.pos, ta.vel, self.volume, ta.inflate + pc.alert_margin_m)
+        return bool(clr.first_entry_s[0] <= self.horizon_s)
 
     def _remaining_plan(self) -> AvoidancePlan | None:
         if self.plan is None:

@@ -15,13 +15,14 @@ def test_flicker_counts_alerts_raised_again_after_a_clear_and_reversals_count_se
         {"type": "manoeuvre", "manoeuvre": "up"}, {"type": "manoeuvre", "manoeuvre": "right"},
         {"type": "manoeuvre", "manoeuvre": "down"}, {"type": "clear"}, {"type": "restore"},
     ]
-    assert event_counts(ev) == {"manoeuvres": 5, "alerts": 2, "flicker": 1, "reversals": 2}
+    assert event_counts(ev) == {"manoeuvres": 5, "alerts": 2, "flicker": 1, "reversals": 2, "uploads": 1, "restores": 1}
     assert event_counts([{"type": "manoeuvre", "manoeuvre": "faster"}, {"type": "manoeuvre", "manoeuvre": "slower"}]) == \
-        {"manoeuvres": 2, "alerts": 0, "flicker": 0, "reversals": 0}
+        {"manoeuvres": 2, "alerts": 0, "flicker": 0, "reversals": 0, "uploads": 0, "restores": 0}
 
 
 def _run(**kw):
-    base = {"nmac": False, "los": False, "manoeuvres": 0, "flicker": 0, "reversals": 0, "path_length_m": 1000.0,
+    base = {"nmac": False, "los": False, "manoeuvres": 0, "flicker": 0, "reversals": 0, "uploads": 0, "restores": 0,
+            "path_length_m": 1000.0,
             "nominal_path_length_m": 1000.0, "max_dev_m": 0.0, "completed": True, "success": True}
     base.update(kw)
     return base
@@ -44,6 +45,14 @@ def test_encounter_metrics_pair_each_equipped_run_with_its_unequipped_run():
     assert m["nuisance_rate"]["value"] == pytest.approx(2 / 90) and m["nuisance_rate"]["n"] == 90
     assert m["flicker_per_encounter"] == pytest.approx(0.01)
     assert m["path_extra_median"] == 0.0 and m["path_extra_median_manoeuvred"] == pytest.approx(0.1)
+    # 12 manoeuvred encounters: 11 with one avoidance and one restore, one with three uploads
+    assert m["transfers_per_manoeuvred"] == 0.0  # the hand-made runs above carry no transfers
+    recs[0]["runs"]["optimal"].update(uploads=3, restores=1)
+    for r in recs[1:10] + recs[10:12]:
+        r["runs"]["optimal"].update(uploads=1, restores=1)
+    m = encounter_metrics(recs, "optimal")
+    assert m["transfers_per_manoeuvred"] == pytest.approx((4 + 11 * 2) / 12) and m["transfers_max"] == 4
+    assert m["over_two_transfers"]["k"] == 1 and m["over_two_transfers"]["n"] == 12
     v = target_verdicts(m)
     assert not v["risk_ratio"]["met"] and v["nuisance_rate"]["met"] and v["path_extra_median"]["met"]
 

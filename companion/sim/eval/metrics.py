@@ -13,6 +13,9 @@ Encounter metrics, per equipped strategy against the paired unequipped (``none``
   L_none``, median and p95 over all encounters and over those with a manoeuvre;
   ``max_dev_m``: largest horizontal deviation from the route, median and p95.
 - ``incomplete_rate``: runs that did not reach the last waypoint within 2x the nominal time.
+- ``transfers_per_manoeuvred``: mission transfers (avoidance uploads plus restores) per
+  encounter with a manoeuvre, mean and max; ``over_two_transfers``: the share of those needing
+  more than one avoidance and one restore (the single-threat target).
 
 Intervals are 95 % (:mod:`.stats`: Wilson, rule of three for zero events, paired bootstrap for
 ratios).
@@ -48,6 +51,7 @@ def encounter_metrics(records: Sequence[dict[str, Any]], strategy: str, baseline
     extra = (len_eq - len_un) / np.maximum(len_un, 1e-9)
     dev = _arr(records, strategy, "max_dev_m")
     complete = _arr(records, strategy, "completed", bool)
+    transfers = (_arr(records, strategy, "uploads", int) + _arr(records, strategy, "restores", int))[man > 0]
 
     def est(e: Estimate) -> dict[str, Any]:
         return e.as_dict()
@@ -74,6 +78,9 @@ def encounter_metrics(records: Sequence[dict[str, Any]], strategy: str, baseline
         "max_dev_median_m": quantile(dev, 0.5),
         "max_dev_p95_m": quantile(dev, 0.95),
         "incomplete_rate": est(proportion(int((~complete).sum()), n)),
+        "transfers_per_manoeuvred": float(transfers.mean()) if transfers.size else None,
+        "transfers_max": int(transfers.max()) if transfers.size else 0,
+        "over_two_transfers": est(proportion(int((transfers > 2).sum()), int(transfers.size))),
     }
 
 
@@ -109,6 +116,7 @@ def table1_row(records: Sequence[dict[str, Any]], strategy: str) -> dict[str, An
     dev = _arr(records, strategy, "max_dev_m")
     los = _arr(records, strategy, "los", bool)
     complete = _arr(records, strategy, "completed", bool)
+    transfers = _arr(records, strategy, "uploads", int) + _arr(records, strategy, "restores", int)
     return {
         "strategy": strategy,
         "arenas": n,
@@ -119,6 +127,8 @@ def table1_row(records: Sequence[dict[str, Any]], strategy: str) -> dict[str, An
         "path_extra_p95": quantile(extra, 0.95),
         "max_dev_mean_m": float(dev.mean()) if n else None,
         "max_dev_p95_m": quantile(dev, 0.95),
+        "transfers_median": float(np.median(transfers)) if n else None,
+        "transfers_max": int(transfers.max()) if n else 0,
     }
 
 

@@ -39,8 +39,10 @@ def _gated(summary: dict[str, Any], gate_m: float) -> float:
 
 
 def event_counts(events: Iterable[dict[str, Any]]) -> dict[str, int]:
-    """Manoeuvres, alerts, alert flicker (re-alerts after a clear) and sense reversals."""
-    manoeuvres = alerts = flicker = reversals = 0
+    """Manoeuvres, alerts, alert flicker (re-alerts after a clear), sense reversals, and the
+    mission transfers the vehicle received: ``uploads`` (avoidance missions applied) and
+    ``restores`` (the operator's mission put back)."""
+    manoeuvres = alerts = flicker = reversals = uploads = restores = 0
     cleared = False
     last: dict[str, int] = {}
     for ev in events:
@@ -52,6 +54,10 @@ def event_counts(events: Iterable[dict[str, Any]]) -> dict[str, int]:
                 cleared = False
         elif kind == "clear":
             cleared = True
+        elif kind == "upload":
+            uploads += 1
+        elif kind == "restore":
+            restores += 1
         elif kind == "manoeuvre":
             manoeuvres += 1
             axis_sign = _SENSE.get(str(ev.get("manoeuvre")))
@@ -60,7 +66,8 @@ def event_counts(events: Iterable[dict[str, Any]]) -> dict[str, int]:
                 if last.get(axis, sign) != sign:
                     reversals += 1
                 last[axis] = sign
-    return {"manoeuvres": manoeuvres, "alerts": alerts, "flicker": flicker, "reversals": reversals}
+    return {"manoeuvres": manoeuvres, "alerts": alerts, "flicker": flicker, "reversals": reversals,
+            "uploads": uploads, "restores": restores}
 
 
 def outcome(result: Any, cfg: CompanionConfig) -> dict[str, Any]:
