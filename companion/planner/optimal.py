@@ -120,7 +120,7 @@ from companion.planner.common import (
 from companion.planner.route import RouteFrame, waypoints_ned
 from companion.planner.rules_of_air import Encounter, classify, complies, crewed_mask
 from companion.planner.sides import SideMemory, pass_sides
-from companion.planner.trajectory import VehicleLimits, build_segments, sidestep
+from companion.planner.trajectory import Segments, VehicleLimits, build_segments, sidestep
 
 MAX_INTERCEPT_RAD = math.radians(50.0)  # steepest planned crossing angle onto an offset line
 MAX_INTERCEPT_MULTIROTOR_RAD = math.radians(75.0)  # a multirotor can fly (almost) sideways
@@ -726,7 +726,7 @@ class OptimalPlanner:
             return Decision(action="restore", plan=None, threats=threats, level=level)
         return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin)
 
-    def _route_alerts(self, segs, ta: TrackArrays) -> bool:  # noqa: ANN001
+    def _route_alerts(self, segs: Segments, ta: TrackArrays) -> bool:
         """Whether the nominal trajectory (row 0 of ``segs``, already known to enter the volume
         inflated by ``margin_m``) enters, within ``H``, the smaller *alert* volume: inflated by
         the tracks' uncertainty plus ``planner.alert_margin_m`` only. A predicted pass between
