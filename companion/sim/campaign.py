@@ -47,11 +47,15 @@ FIELDS: dict[str, Any] = {
     "manoeuvres": np.int32,
     "flicker": np.int32,
     "reversals": np.int32,
+    "uploads": np.int32,
+    "restores": np.int32,
     "path_length_m": np.float64,
     "max_dev_m": np.float64,
     "min_distance_m": np.float64,
 }
-FORMAT_VERSION = 1
+#: 2: ``uploads`` and ``restores`` per run (and the alert-volume trigger: version 1 chunks are
+#: refused as another campaign's rather than mixed with this planner's results).
+FORMAT_VERSION = 2
 
 
 class CampaignError(RuntimeError):
