@@ -101,8 +101,8 @@ class AvoidanceCore:
         self.operator_items: list[MissionItem] | None = None
         self.active: SplicedMission | None = None
         self.wanted: MissionChange | None = None  # handed out, not yet applied
-        self.levels: dict[tuple[bool, int], ThreatLevel] = {}  # last reported level per track
-        self._last_seen: dict[tuple[bool, int], float] = {}  # when each was last a threat
+        # per track: the last reported level and when it was last a threat
+        self.levels: dict[tuple[bool, int], tuple[ThreatLevel, float]] = {}
         self.overall = ThreatLevel.NONE
         self._none_since: float | None = None  # no threat since then, 'clear' not yet reported
         self.avoidances = 0
@@ -249,7 +249,6 @@ class AvoidanceCore:
         frame is void)."""
         self.tracker.reset()
         self.levels = {}
-        self._last_seen = {}
 
     def rebase_home(self, home: GeoOrigin) -> None:
         """A new home re-bases the local frame; tracks are in the old one, so they go."""
@@ -282,13 +281,10 @@ class AvoidanceCore:
         out as the track's uncertainty changes between reports, and is one alert, not many."""
         out: list[Event] = []
         dwell = self.cfg.safety.clear_dwell_s
-        current: set[tuple[bool, int]] = set()
         for th in decision.threats:
             key = (th.is_radar, th.track_id)
-            current.add(key)
-            self._last_seen[key] = now
-            raised = th.level > self.levels.get(key, ThreatLevel.NONE)
-            self.levels[key] = th.level
+            raised = th.level > self.levels.get(key, (ThreatLevel.NONE, now))[0]
+            self.levels[key] = (th.level, now)
             if raised:
                 out.append(ThreatEvent(
                     t_s=now, track_id=th.track_id, is_radar=th.is_radar, level=th.level.name.lower(),
@@ -296,9 +292,8 @@ class AvoidanceCore:
                     horizontal_cpa_m=json_float(th.horizontal_cpa_m), vertical_cpa_m=json_float(th.vertical_cpa_m),
                     t_entry_s=json_float(th.t_entry_s),
                 ))
-        for key in [k for k in self.levels if k not in current and now - self._last_seen.get(k, -math.inf) > dwell]:
-            del self.levels[key]
-            self._last_seen.pop(key, None)
+        # this cycle's threats were seen at now, so only the absent ones can have aged out
+        self.levels = {k: v for k, v in self.levels.items() if now - v[1] <= dwell}
         if decision.level != ThreatLevel.NONE:
             self._none_since = None
             self.overall = decision.level

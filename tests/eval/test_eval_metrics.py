@@ -48,7 +48,7 @@ def test_encounter_metrics_pair_each_equipped_run_with_its_unequipped_run():
     # 12 manoeuvred encounters: 11 with one avoidance and one restore, one with three uploads
     assert m["transfers_per_manoeuvred"] == 0.0  # the hand-made runs above carry no transfers
     recs[0]["runs"]["optimal"].update(uploads=3, restores=1)
-    for r in recs[1:10] + recs[10:12]:
+    for r in recs[1:12]:
         r["runs"]["optimal"].update(uploads=1, restores=1)
     m = encounter_metrics(recs, "optimal")
     assert m["transfers_per_manoeuvred"] == pytest.approx((4 + 11 * 2) / 12) and m["transfers_max"] == 4
