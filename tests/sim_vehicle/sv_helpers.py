@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import itertools
 from pathlib import Path
 from typing import Any
 
@@ -72,11 +73,22 @@ class SimProcess:
         return self.proc.returncode, out, err
 
 
-def client(port: int, source_system: int = 255, source_component: int = 190):
-    """A pymavlink client that has announced itself to the sim (so that the sim answers it)."""
+# Client system ids: each client its own, and none the usual ground-station id 255. The sim, like
+# ArduPilot's routing, sends a reply to wherever its (system, component) was heard last; a
+# (255, 190) heartbeat from anything else on loopback that reaches the sim's port (a stray from an
+# earlier test whose ephemeral port the kernel handed to this sim) would take the replies away
+# from the test's own client. That is what a fresh-clone CI run once saw: a MISSION_ACK that
+# never came within 30 s.
+_client_ids = itertools.cycle(range(200, 250))
+
+
+def client(port: int, source_system: int | None = None, source_component: int = 190):
+    """A pymavlink client that has announced itself to the sim (so that the sim answers it).
+    ``source_system`` None: a system id (200-249) no other live client of this run uses."""
     from pymavlink import mavutil
 
-    m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=source_system,
+    sysid = next(_client_ids) if source_system is None else source_system
+    m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid,
                                    source_component=source_component, dialect="ardupilotmega")
     m.mav.heartbeat_send(6, 8, 0, 0, 0)
     return m

@@ -79,7 +79,7 @@ def test_telemetry_rates_positions_traffic_and_commands(head_on):
     # Commands: message interval, an unsupported command, and a mode change.
     m.mav.command_long_send(1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 500000, 0, 0, 0, 0, 0)
     ack = recv(m, "COMMAND_ACK", cond=lambda a: a.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL)
-    assert ack.result == mav.MAV_RESULT_ACCEPTED and (ack.target_system, ack.target_component) == (255, 190)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED and (ack.target_system, ack.target_component) == (m.mav.srcSystem, 190)
     m.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_SERVO, 0, 1, 1500, 0, 0, 0, 0, 0)
     assert recv(m, "COMMAND_ACK", cond=lambda a: a.command == mav.MAV_CMD_DO_SET_SERVO).result == mav.MAV_RESULT_UNSUPPORTED
     _collect(m, 0.3)
@@ -160,8 +160,8 @@ def head_on_slow():
 
 def test_rejected_uploads_get_the_right_acks_and_a_stalled_peer_leaves_a_coherent_mission(head_on_slow):
     head_on = head_on_slow
-    a = client(head_on.port, 255, 190)
-    b = client(head_on.port, 254, 190)
+    a = client(head_on.port)
+    b = client(head_on.port)
     before = _download(a)
     # Unsupported command (NAV_LAND) at item 1.
     a.mav.mission_count_send(1, 1, 2, 0)
