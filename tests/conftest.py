@@ -52,3 +52,57 @@ def pytest_collection_modifyitems(config, items):  # noqa: ANN001 - pytest hook 
         rel = str(item.path)[len(root) + 1:].replace("\\", "/")
         if rel.startswith(_SLOW_FILES):
             item.add_marker(pytest.mark.slow)
+
+
+# Leftovers: a child process or thread a test module started and did not stop keeps talking on
+# loopback after its test (a fresh-clone CI run once lost a MISSION_ACK to a stray (255, 190)
+# ground-station heartbeat). Not a failure (session fixtures legitimately span modules), but the
+# terminal summary names every child process and thread that outlived the module it appeared in,
+# so that such a stray can be traced to its test from a CI log alone.
+_seen_children: dict[int, tuple[str, str]] = {}  # pid -> (command line, module first seen in)
+_seen_threads: dict[int, tuple[str, str]] = {}  # thread ident -> (name, module first seen in)
+_outlived: dict[str, tuple[str, str, str]] = {}  # "pid N" / "thread N" -> (what, born in, still alive in)
+
+
+def _children() -> dict[int, str]:
+    """Live (not zombie) direct children of this process: pid -> command line (Linux /proc)."""
+    me, out = os.getpid(), {}
+    try:
+        pids = [int(p) for p in os.listdir("/proc") if p.isdigit()]
+    except OSError:
+        return out
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat", "rb") as f:
+                fields = f.read().rsplit(b")", 1)[1].split()
+            if int(fields[1]) != me or fields[0] == b"Z":
+                continue
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                out[pid] = f.read().replace(b"\0", b" ").decode(errors="replace").strip()[:160]
+        except (OSError, IndexError, ValueError):
+            continue
+    return out
+
+
+def pytest_runtest_logfinish(nodeid, location):  # noqa: ANN001 - pytest hook signature
+    import threading
+
+    module = nodeid.split("::", 1)[0]
+    live = _children()
+    for pid, cmd in live.items():
+        born = _seen_children.setdefault(pid, (cmd, module))[1]
+        if born != module:
+            _outlived[f"pid {pid}"] = (cmd, born, module)
+    threads = {t.ident: t.name for t in threading.enumerate() if t is not threading.main_thread() and t.ident}
+    for ident, name in threads.items():
+        born = _seen_threads.setdefault(ident, (name, module))[1]
+        if born != module:
+            _outlived[f"thread {ident}"] = (name, born, module)
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):  # noqa: ANN001 - pytest hook signature
+    if not _outlived:
+        return
+    terminalreporter.section("child processes and threads that outlived their test module")
+    for key, (what, born, last) in sorted(_outlived.items(), key=lambda kv: kv[1][1]):
+        terminalreporter.write_line(f"{key}: {what!r}: started in {born}, still alive in {last}")
