@@ -59,8 +59,7 @@ def pytest_collection_modifyitems(config, items):  # noqa: ANN001 - pytest hook 
 # ground-station heartbeat). Not a failure (session fixtures legitimately span modules), but the
 # terminal summary names every child process and thread that outlived the module it appeared in,
 # so that such a stray can be traced to its test from a CI log alone.
-_seen_children: dict[int, tuple[str, str]] = {}  # pid -> (command line, module first seen in)
-_seen_threads: dict[int, tuple[str, str]] = {}  # thread ident -> (name, module first seen in)
+_born_in: dict[str, str] = {}  # "pid N" / "thread N" -> the module it was first seen in
 _outlived: dict[str, tuple[str, str, str]] = {}  # "pid N" / "thread N" -> (what, born in, still alive in)
 
 
@@ -88,16 +87,13 @@ def pytest_runtest_logfinish(nodeid, location):  # noqa: ANN001 - pytest hook si
     import threading
 
     module = nodeid.split("::", 1)[0]
-    live = _children()
-    for pid, cmd in live.items():
-        born = _seen_children.setdefault(pid, (cmd, module))[1]
+    live = {f"pid {pid}": cmd for pid, cmd in _children().items()}
+    live.update((f"thread {t.ident}", t.name) for t in threading.enumerate()
+                if t is not threading.main_thread() and t.ident)
+    for key, what in live.items():
+        born = _born_in.setdefault(key, module)
         if born != module:
-            _outlived[f"pid {pid}"] = (cmd, born, module)
-    threads = {t.ident: t.name for t in threading.enumerate() if t is not threading.main_thread() and t.ident}
-    for ident, name in threads.items():
-        born = _seen_threads.setdefault(ident, (name, module))[1]
-        if born != module:
-            _outlived[f"thread {ident}"] = (name, born, module)
+            _outlived[key] = (what, born, module)
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):  # noqa: ANN001 - pytest hook signature

@@ -77,14 +77,14 @@ class SimProcess:
 # ArduPilot's routing, sends a reply to wherever its (system, component) was heard last; a
 # (255, 190) heartbeat from anything else on loopback that reaches the sim's port (a stray from an
 # earlier test whose ephemeral port the kernel handed to this sim) would take the replies away
-# from the test's own client. That is what a fresh-clone CI run once saw: a MISSION_ACK that
-# never came within 30 s.
+# from the test's own client. Such a heartbeat reproduces what a fresh-clone CI run once saw (a
+# MISSION_ACK that never came within 30 s); where that run's stray came from was not found.
 _client_ids = itertools.cycle(range(200, 250))
 
 
 def client(port: int, source_system: int | None = None, source_component: int = 190):
     """A pymavlink client that has announced itself to the sim (so that the sim answers it).
-    ``source_system`` None: a system id (200-249) no other live client of this run uses."""
+    ``source_system`` None: the next of the ids 200-249 in turn, so clients of one test differ."""
     from pymavlink import mavutil
 
     sysid = next(_client_ids) if source_system is None else source_system
