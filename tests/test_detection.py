@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from companion.config import SafetyConfig
@@ -471,23 +471,30 @@ small = st.floats(-1000.0, 1000.0)
     t_max=st.floats(1.0, 90.0),
     inflate=st.sampled_from([0.0, 25.0]),
 )
+# found by a random run: on the surface, moving inward at 6e-17 m/s (see the distance guard band)
+@example(vol=SafetyVolume(kind="sphere", radius_m=20.0, horizontal_margin_m=0.0, vertical_margin_m=0.0),
+         p=(0.0, 20.0, 0.0), v=(0.0, -5.949361941628159e-17, 0.0), t_max=1.0, inflate=0.0)
 def test_entry_exit_agree_with_sampled_membership(vol, p, v, t_max, inflate):
     t_in, t_out = entry_exit_times(p, v, vol, t_max, inflate)
     t_in, t_out = float(t_in), float(t_out)
     ts = np.linspace(0.0, t_max, 3001)
     pts = np.asarray(p)[None, :] + ts[:, None] * np.asarray(v)[None, :]
-    member = vol.contains(pts, inflate)
-    # Guard band around the computed boundaries (numerical, and sample spacing irrelevant here).
+    # Guard bands: in time around the computed boundaries, and in distance about the surface
+    # (1 um): a point on the surface moving inward at 1e-17 m/s is inside in exact arithmetic
+    # but its float samples never leave the surface, where the strict test calls them outside.
+    tol_m = 1e-6
+    member = vol.contains(pts, inflate + tol_m)
+    member_deflated = vol.contains(pts, inflate - tol_m)
     eps = 1e-6 * max(1.0, t_max)
     if math.isinf(t_in):
         assert t_out == -math.inf
-        assert not member.any()
+        assert not member_deflated.any()
         return
     assert 0.0 <= t_in <= t_out <= t_max
     strictly_in = (ts > t_in + eps) & (ts < t_out - eps)
     clearly_out = (ts < t_in - eps) | (ts > t_out + eps)
     assert member[strictly_in].all()
-    assert not member[clearly_out].any()
+    assert not member_deflated[clearly_out].any()
     # The same via detect_conflicts (ownship at rest at the origin) for the inside-now flag.
     c = detect_conflicts([0, 0, 0], [0, 0, 0], [p], [v], vol, t_max, inflate)
     assert c.t_entry_s[0] == pytest.approx(t_in, abs=1e-9) and c.threat[0]
