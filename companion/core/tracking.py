@@ -13,7 +13,24 @@ be equal never merge):
   with an alpha-beta filter** over successive positions: initialised by the two-point difference
   at the second report, then ``x <- x_p + alpha r``, ``v <- v + (beta / dt) r`` with the residual
   ``r = z - x_p`` and the Benedict-Bordner gain ``beta = alpha^2 / (2 - alpha)``
-  (``tracking.radar_alpha``). Constant-velocity targets are tracked without lag.
+  (``tracking.radar_alpha``). The first reports use the larger least-squares gains of their
+  count instead (an expanding-memory start: the fit of the positions so far), until they fall
+  to the steady ones (the 7th report at the default 0.5). Constant-velocity targets are tracked
+  without lag.
+- Stationary (velocity 0, no uncertainty growth): declared by the report, or observed. A
+  position-only track is observed stationary after 3 updates while its alpha-beta speed is below
+  ``stationary_speed_mps``; once it has :data:`STATIONARY_WINDOW_MIN` positions in its window of
+  the last ``stationary_window_reports``, a **slope test** decides instead (:func:`window_slope`).
+  The alpha-beta velocity of a still obstacle carries about 0.2 sigma / T of noise per axis (about
+  1 m/s in 3-D at 3 m and 1 Hz), which its predicted position turns into drift; a least-squares slope over N
+  reports carries sigma sqrt(12 / (N (N^2 - 1))) / T (0.12 m/s at N = 20). The track is
+  stationary when the slope is below ``stationary_speed_mps`` or not significant
+  (chi-square of the slope against its noise below :data:`STATIONARY_ENTER_CHI2`, and only
+  above :data:`STATIONARY_LEAVE_CHI2` does a stationary track move again, with the window's slope
+  as its velocity). The noise is the window's own residual scatter per axis, capped at
+  ``position_sigma_m`` (scatter beyond the report's uncertainty is motion, not noise). So a mover
+  slower than about 2.8 x that slope noise (0.3 m/s at 3 m, 1.1 m/s at 10 m, N = 20) can be
+  predicted still; its position still follows every report.
 - Uncertainty (1-sigma, metres) at ``now``: ``sigma = sigma_ref + coast_sigma_growth_mps * age``
   where ``age = now - t_ref``; ``sigma_ref = position_sigma_m`` (doubled while a position-only
   track has no velocity estimate yet). Declared/observed stationary tracks do not grow.
@@ -89,6 +106,18 @@ FUTURE_TOLERANCE_S = 1.0
 JUMP_REINIT_COUNT = 3
 #: Updates needed before a slow track counts as an observed stationary obstacle.
 STATIONARY_MIN_UPDATES = 3
+#: Positions a track's window needs before the slope test replaces the alpha-beta speed test.
+STATIONARY_WINDOW_MIN = 8
+#: Chi-square (3 degrees of freedom) limits of the slope test: a moving track becomes stationary
+#: when its window's slope is not significant at 5 % (7.81), a stationary one moves again only
+#: when the slope is significant at 0.1 % (16.27). The hysteresis keeps an obstacle from
+#: flickering between the two; the first limit keeps a slow mover from being called still on a
+#: window that merely fails to show its motion at 1 %.
+STATIONARY_ENTER_CHI2 = 7.815
+STATIONARY_LEAVE_CHI2 = 16.266
+#: ``TrackSet.updates`` of a track whose reports are not counted (a hand-built TrackSet): taken
+#: as settled. A position-only track's velocity rests on two positions until its third report.
+MATURE_UPDATES = 1 << 30
 
 #: Added to an ICAO address to key the shadow track of a disagreeing position (above the
 #: 24-bit ICAO space and above anything a uint32 ``icao_address`` can carry).
@@ -163,7 +192,9 @@ class TrackSet:
     ``age_s`` (n,) seconds since the last accepted report; ``emitter_type`` (n,) int16, the
     ``ADSB_EMITTER_TYPE`` (0..255 as MAVLink carries it) of the latest report folded into an
     ADS-B track, ``-1`` for radar tracks and reports without one (omitted by a caller: all
-    ``-1``). The arrays are copies: the caller may keep them.
+    ``-1``); ``updates`` (n,) int64, the reports folded into the track since it was (re)started
+    (omitted by a caller: :data:`MATURE_UPDATES`, "settled"). The arrays are copies: the caller
+    may keep them.
     """
 
     t_s: float
@@ -179,10 +210,13 @@ class TrackSet:
     # Optional so that callers which build a TrackSet by hand (tests, benchmarks) need not know
     # about it; __post_init__ makes it an (n,) array of -1 ("not reported").
     emitter_type: NDArray[np.int16] | None = None
+    updates: NDArray[np.int64] | None = None
 
     def __post_init__(self) -> None:
         if self.emitter_type is None:
             object.__setattr__(self, "emitter_type", np.full(self.ids.shape[0], NO_EMITTER_TYPE, dtype=np.int16))
+        if self.updates is None:
+            object.__setattr__(self, "updates", np.full(self.ids.shape[0], MATURE_UPDATES, dtype=np.int64))
 
     @staticmethod
     def empty(t_s: float) -> "TrackSet":
@@ -198,6 +232,7 @@ class TrackSet:
             suspect=np.zeros(0, dtype=bool),
             age_s=np.zeros(0),
             emitter_type=np.zeros(0, dtype=np.int16),
+            updates=np.zeros(0, dtype=np.int64),
         )
 
     def __len__(self) -> int:
@@ -228,6 +263,8 @@ class Tracker:
         self._er: list[int] = []  # emitter type, mirrored (the array is written only on a change)
         self._dirty: set[int] = set()  # rows whose _f/_i array rows lag _fr/_ir
         self._alloc(min(64, cfg.max_tracks))
+        # (is_radar, id) -> the last positions (t, north, east, down) of a position-only track
+        self._win: dict[tuple[bool, int], deque[tuple[float, float, float, float]]] = {}
         self._shadow_born: dict[int, float] = {}  # shadow id -> report time it was created
         self._duplicate_flagged: set[int] = set()  # shadow ids already reported as duplicates
         self._listening_since: float | None = None  # first report time since the last reset
@@ -279,6 +316,7 @@ class Tracker:
         last = self._n - 1
         key = (bool(self._radar[row]), int(self._ids[row]))
         del self._rows[key]
+        self._win.pop(key, None)
         if key[1] & TWIN_BIT:
             self._shadow_born.pop(key[1], None)
             self._duplicate_flagged.discard(key[1])
@@ -328,6 +366,7 @@ class Tracker:
         self._sr.clear()
         self._er.clear()
         self._dirty.clear()
+        self._win.clear()
         self._shadow_born.clear()
         self._duplicate_flagged.clear()
         self._listening_since = None
@@ -574,14 +613,35 @@ class Tracker:
             new_x = z
             new_v = ((z[0] - x[0]) / dt, (z[1] - x[1]) / dt, (z[2] - x[2]) / dt)
         else:
-            a = cfg.radar_alpha
-            k = self._beta / dt
+            # Expanding-memory start: the k-th position's gains are the least-squares line's
+            # (alpha_k = 2 (2k - 1) / (k (k + 1)), beta_k = 6 / (k (k + 1)); k = 2 is the two-point
+            # difference above) until they fall to the steady gains, so a young track's velocity
+            # is the straight-line fit of its positions so far instead of a two-point difference
+            # that the steady beta would take 8-10 reports to forget.
+            nk = updates + 1
+            a = max(cfg.radar_alpha, 2.0 * (2 * nk - 1) / (nk * (nk + 1)))
+            k = max(self._beta, 6.0 / (nk * (nk + 1))) / dt
             new_x = (xp[0] + a * r[0], xp[1] + a * r[1], xp[2] + a * r[2])
             new_v = (v[0] + k * r[0], v[1] + k * r[1], v[2] + k * r[2])
 
         updates += 1
-        speed = math.sqrt(new_v[0] * new_v[0] + new_v[1] * new_v[1] + new_v[2] * new_v[2])
-        stationary = declared_static or (updates >= STATIONARY_MIN_UPDATES and speed < cfg.stationary_speed_mps)
+        window = None if vel_valid or declared_static else self._win.get(key)
+        if window is not None:
+            window.append((t, z[0], z[1], z[2]))
+        if declared_static:
+            stationary = True
+        elif window is not None and len(window) >= min(STATIONARY_WINDOW_MIN, window.maxlen or 0):
+            v_ls, chi2 = window_slope(window, cfg.position_sigma_m)
+            was_stationary = self._sr[row]
+            limit = STATIONARY_LEAVE_CHI2 if was_stationary else STATIONARY_ENTER_CHI2
+            stationary = math.hypot(*v_ls) < cfg.stationary_speed_mps or chi2 <= limit
+            if was_stationary and not stationary:
+                # a still track's alpha-beta velocity restarts from 0 each report: the window's
+                # slope is the estimate of the motion that made it significant
+                new_v = v_ls
+        else:
+            speed = math.sqrt(new_v[0] * new_v[0] + new_v[1] * new_v[1] + new_v[2] * new_v[2])
+            stationary = updates >= STATIONARY_MIN_UPDATES and speed < cfg.stationary_speed_mps
         if stationary:
             out_v: tuple[float, ...] = (0.0, 0.0, 0.0)
             growth = 0.0
@@ -657,6 +717,10 @@ class Tracker:
         growth = 0.0 if stationary else cfg.coast_sigma_growth_mps
         self._fr[row] = [*z, *v, t, sigma, growth]
         self._ir[row] = [1 if known else 0, 1, 0]
+        if known or not cfg.stationary_window_reports:
+            self._win.pop(key, None)
+        else:
+            self._win[key] = deque([(t, z[0], z[1], z[2])], maxlen=cfg.stationary_window_reports)
         self._dirty.add(row)
         self._ids[row] = key[1]
         self._radar[row] = key[0]
@@ -748,13 +812,44 @@ class Tracker:
             suspect=self._suspect[:n].copy(),
             age_s=age_c,
             emitter_type=self._emitter[:n].copy(),
+            updates=self._i[:n, self._UPD].copy(),
         )
+
+
+def window_slope(
+    window: Iterable[tuple[float, float, float, float]], sigma_cap_m: float
+) -> tuple[tuple[float, float, float], float]:
+    """Least-squares velocity over ``window``'s rows ``(t_s, north_m, east_m, down_m)`` (at least
+    3, times distinct) and the chi-square (3 degrees of freedom) of that slope against its own
+    noise: ``sum_a b_a^2 Sxx / s_a^2`` with ``Sxx = sum (t - mean t)^2`` and ``s_a`` axis ``a``'s
+    residual scatter about the fitted line (``n - 2`` degrees of freedom), capped at
+    ``sigma_cap_m``. Returns ``((v_north, v_east, v_down) m/s, chi2)``; ``chi2`` is ``inf`` for a
+    slope with no scatter at all (a noiseless mover) and 0 for no slope and no scatter."""
+    rows = list(window)
+    n = len(rows)
+    t_mean = sum(r[0] for r in rows) / n
+    dts = [r[0] - t_mean for r in rows]
+    sxx = sum(d * d for d in dts)
+    cap2 = sigma_cap_m * sigma_cap_m
+    v: list[float] = []
+    chi2 = 0.0
+    for a in (1, 2, 3):
+        z_mean = sum(r[a] for r in rows) / n
+        dz = [r[a] - z_mean for r in rows]
+        sxz = sum(d * e for d, e in zip(dts, dz))
+        b = sxz / sxx
+        s2 = min(max(sum(e * e for e in dz) - b * sxz, 0.0) / (n - 2), cap2)
+        v.append(b)
+        if b != 0.0:
+            chi2 += b * b * sxx / s2 if s2 > 0.0 else math.inf
+    return (v[0], v[1], v[2]), chi2
 
 
 __all__ = [
     "COUNTER_NAMES",
     "FUTURE_TOLERANCE_S",
     "JUMP_REINIT_COUNT",
+    "MATURE_UPDATES",
     "NO_EMITTER_TYPE",
     "SUSPECT_REASONS",
     "TWIN_BIT",
@@ -763,4 +858,5 @@ __all__ = [
     "Tracker",
     "base_track_id",
     "is_shadow_id",
+    "window_slope",
 ]

@@ -11,7 +11,9 @@ at a 50-degree intercept, then the route, at cruise speed). It is checked in tim
 within ``H`` is a threat (reported). With no plan active, a manoeuvre starts only when the
 nominal trajectory also enters the smaller *alert volume* within ``H``, inflated by
 ``sigma_factor * sigma + planner.alert_margin_m`` (default 0: the route is what the vehicle
-flies, so the trigger needs the tracks' uncertainty but no path-following allowance). A
+flies, so the trigger needs the tracks' uncertainty but no path-following allowance; a radar
+track with fewer than three reports, whose velocity rests on two positions, gets ``margin_m``
+instead). A
 predicted pass between the two is a traffic advisory without a manoeuvre, which is most of what
 the nuisance rate counted. No entry, or no plan and no alert: action ``none``. Plans, and
 keeping and restoring them, use ``margin_m`` throughout.
@@ -734,7 +736,11 @@ class OptimalPlanner:
         pc = self.cfg.planner
         if pc.alert_margin_m >= pc.margin_m:
             return True
-        clr = check(segs.take(np.zeros(1, np.int64)), ta.pos, ta.vel, self.volume, ta.inflate + pc.alert_margin_m)
+        # A young radar track (fewer than three reports) has a velocity from two positions whose
+        # error (sqrt(2) sigma / dt per axis) the sigma term does not cover: its alert uses the
+        # plan's margin, so a pop-up is avoided at its second report, not its third.
+        allowance = np.where(ta.young, pc.margin_m, pc.alert_margin_m)
+        clr = check(segs.take(np.zeros(1, np.int64)), ta.pos, ta.vel, self.volume, ta.inflate + allowance)
         return bool(clr.first_entry_s[0] <= self.horizon_s)
 
     def _remaining_plan(self) -> AvoidancePlan | None:

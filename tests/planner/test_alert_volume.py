@@ -77,3 +77,21 @@ def test_alert_margin_between_the_two_is_honoured() -> None:
 def test_a_bad_alert_margin_is_named() -> None:
     with pytest.raises(ConfigError, match="planner.alert_margin_m"):
         config_from_dict({"planner": {"alert_margin_m": -1.0}})
+
+
+def with_updates(trk, n: int):  # noqa: ANN001, ANN201
+    return dataclasses.replace(trk, updates=np.full(len(trk), n, np.int64))
+
+
+def test_a_young_radar_track_alerts_on_the_planning_margin() -> None:
+    # A radar track's velocity rests on two noisy positions until its third report (the pop-up
+    # case): the sigma term does not cover that error, so its trigger is the plan's margin. The
+    # same pass once the track has three reports, or from ADS-B (velocity reported), is an advisory.
+    def slow(radar: bool):  # noqa: ANN202
+        return tracks([[1000, 165, 100]], [[-1.0, 0.0, 0.0]], radar=radar)
+
+    assert decide(CFG, with_updates(slow(True), 2)).action == "avoid"
+    assert decide(CFG, with_updates(slow(True), 3)).action == "none"
+    assert decide(CFG, with_updates(slow(False), 2)).action == "none"
+    # a hand-built track set does not count reports: taken as settled
+    assert decide(CFG, slow(True)).action == "none"

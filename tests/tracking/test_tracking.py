@@ -347,3 +347,26 @@ def test_a_same_time_report_of_a_shadowed_position_is_counted_once() -> None:
     assert c["accepted"] == 1 and c["rejected_old"] == 2 and c["shadow_tracks"] == 1
     rejected = sum(v for k, v in c.items() if k.startswith("rejected_")) + c["own_echo"]
     assert c["accepted"] + rejected + c["duplicate_reports"] == len(reports)
+
+
+def test_the_track_set_counts_each_tracks_reports() -> None:
+    trk = Tracker(TrackingConfig())
+    for k in range(3):
+        trk.update(radar(float(k), n=1000.0 + 20.0 * k), now=float(k))
+        assert trk.predict(float(k)).updates.tolist() == [k + 1]
+
+
+def test_a_young_radar_track_is_the_least_squares_line_of_its_positions() -> None:
+    # the expanding-memory start: until the gains fall to the steady alpha-beta ones (the 6th
+    # report at alpha 0.5), velocity and position are exactly the straight-line fit so far, not a
+    # two-point difference that the steady beta (1/6) takes many reports to forget
+    rng = np.random.default_rng(1)
+    z = np.array([1000.0, 0.0, -100.0]) + np.arange(5)[:, None] * np.array([5.0, -12.0, 0.0]) + rng.normal(0, 3, (5, 3))
+    tr = Tracker(dataclasses.replace(CFG, stationary_window_reports=0))
+    for k in range(5):
+        tr.update(radar(float(k), n=z[k, 0], e=z[k, 1], alt=-z[k, 2]), now=float(k))
+        if k:
+            slope, icpt = np.polyfit(np.arange(k + 1), z[: k + 1], 1)
+            ts = tr.predict(float(k))
+            np.testing.assert_allclose(ts.vel_ned[0], slope, atol=1e-9)
+            np.testing.assert_allclose(ts.pos_ned[0], slope * k + icpt, atol=1e-9)
