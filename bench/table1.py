@@ -11,14 +11,16 @@ Writes ``table1.json``, ``table1.md`` and ``table1.png`` into DIR; progress and 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import os
 import sys
 from pathlib import Path
 from typing import Any
 
 from bench.evalpool import default_workers, pmap
-from companion.config import ConfigError
+from companion.config import CompanionConfig, ConfigError, load_config
 from companion.sim.eval.arena import DEFAULT_ARENA, EXTENDED_ROWS, PAPER_ROWS, load_arena
 from companion.sim.eval.metrics import breakdown_density, oracle_row, table1_row
 from companion.sim.eval.runner import STRATEGIES, run_arena
@@ -42,12 +44,21 @@ def parse_rows(spec: str) -> list[tuple[int, int]]:
 
 def run(rows: list[tuple[int, int]], arenas: int, *, arena_path: Path = DEFAULT_ARENA,
         strategies: tuple[str, ...] = STRATEGIES, seed: int = 1, workers: int | None = None,
-        quiet: bool = False, arenas_per_row: dict[tuple[int, int], int] | None = None) -> dict[str, Any]:
+        quiet: bool = False, arenas_per_row: dict[tuple[int, int], int] | None = None,
+        cfg: CompanionConfig | None = None, noise_m: float | None = None) -> dict[str, Any]:
+    """``cfg``: the companion config the arenas refine (RS, altitude limits; None: the defaults);
+    ``noise_m``: replaces the arena's report noise (position per horizontal axis and altitude,
+    1-sigma metres)."""
     arena = load_arena(arena_path)
+    if noise_m is not None:
+        if not (noise_m >= 0 and math.isfinite(noise_m)):
+            raise ValueError(f"--noise-m: must be a finite number >= 0, got {noise_m}")
+        arena = dataclasses.replace(arena, surveillance=dataclasses.replace(
+            arena.surveillance, position_noise_m=noise_m, altitude_noise_m=noise_m))
     workers = workers or default_workers()
     counts = {r: (arenas_per_row or {}).get(r, arenas) for r in rows}
     # Big rows first: the pool's tail is then made of short jobs.
-    items = [((arena, r[0], r[1], i), {"seed": seed, "strategies": strategies})
+    items = [((arena, r[0], r[1], i), {"seed": seed, "strategies": strategies, "cfg": cfg})
              for r in sorted(rows, key=lambda r: -(r[0] + 2 * r[1])) for i in range(counts[r])]
     records, wall, busy = pmap(run_arena, items, workers=workers, label="table1", quiet=quiet, chunksize=1)
     by_row: dict[tuple[int, int], list[dict[str, Any]]] = {r: [] for r in rows}
@@ -69,7 +80,8 @@ def run(rows: list[tuple[int, int]], arenas: int, *, arena_path: Path = DEFAULT_
                 "optimal_never_dropped": opt_never_dropped,
                 "factor": (opt_hold / reference) if reference > 0 else None,
                 "met": reference > 0 and opt_hold >= GOAL_FACTOR * reference}
-    return {"arena": str(arena_path), "arenas_per_row": {f"{r[0]}/{r[1]}": counts[r] for r in rows}, "seed": seed,
+    return {"arena": str(arena_path), "noise_m": [arena.surveillance.position_noise_m, arena.surveillance.altitude_noise_m],
+            "arenas_per_row": {f"{r[0]}/{r[1]}": counts[r] for r in rows}, "seed": seed,
             "workers": workers, "strategies": list(strategies), "wall_s": wall, "cpu_s": busy,
             "rows": [{"stationary": r[0], "moving": r[1], **{s: table[r][s] for s in strategies},
                       "oracle": oracle[r]} for r in rows],
@@ -78,7 +90,10 @@ def run(rows: list[tuple[int, int]], arenas: int, *, arena_path: Path = DEFAULT_
 
 def markdown(res: dict[str, Any], command: str = "") -> str:
     strategies = res["strategies"]
-    lines = ["### Table 1, extended (config/arena.yaml)", ""]
+    noise = res.get("noise_m") or [0.0, 0.0]
+    lines = ["### Table 1, extended (config/arena.yaml"
+             + (f"; report noise {noise[0]:g} m horizontal, {noise[1]:g} m vertical, 1-sigma" if any(noise) else "")
+             + ")", ""]
     if command:
         lines += [f"Command: `{command}`", ""]
     lines += ["Success = true separation never below RS (150 m) and mission completed within 2x the nominal time. "
@@ -203,11 +218,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=default_workers())
     ap.add_argument("--out", default="out/bench")
+    ap.add_argument("--config", default=None, help="companion config YAML the arenas refine (default: the built-in defaults)")
+    ap.add_argument("--noise-m", type=float, default=None,
+                    help="report position and altitude noise, 1-sigma metres (default: the arena file's, 0 in config/arena.yaml)")
     args = ap.parse_args(argv)
     try:
         rows = parse_rows(args.rows)
+        cfg = load_config(args.config) if args.config else None
         res = run(rows, args.arenas, arena_path=Path(args.arena), strategies=tuple(args.strategies.split(",")),
-                  seed=args.seed, workers=args.workers)
+                  seed=args.seed, workers=args.workers, cfg=cfg, noise_m=args.noise_m)
     except (ConfigError, ValueError) as exc:
         print(f"bench.table1: error: {exc}", file=sys.stderr)
         return 1

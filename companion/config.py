@@ -235,10 +235,11 @@ class TrackingConfig:
     max_accel_mps2: float = 15.0  # traffic manoeuvre allowance in the jump gate (0.5 a dt^2)
     radar_alpha: float = 0.5  # alpha-beta filter gain for velocity estimated from positions
     stationary_speed_mps: float = 0.5  # below this (after 3 updates) a track is observed static
-    # A position-only (radar) track's last this many positions decide whether it is stationary
-    # (a least-squares slope test, see core/tracking.py) once it has STATIONARY_WINDOW_MIN of
-    # them; 0: the alpha-beta speed alone, as before (about 0.2 sigma / T of noise per axis).
-    stationary_window_reports: int = 20
+    # A position-only (radar) track's positions of the last this many seconds (at most 20 of them,
+    # evenly spaced whatever the report rate) decide whether it is stationary (a least-squares
+    # slope test, see core/tracking.py) once there are STATIONARY_WINDOW_MIN of them; 0: the
+    # alpha-beta speed alone, as before (about 0.2 sigma / T of noise per axis).
+    stationary_window_s: float = 20.0
     own_echo_distance_m: float = 50.0  # an ADS-B track this close to us ...
     own_echo_speed_mps: float = 5.0  # ... and moving with us within this is our own echo
     future_tolerance_s: float = 1.0  # reports stamped further than this ahead of now are rejected
@@ -258,8 +259,8 @@ class TrackingConfig:
         for name in ("max_accel_mps2", "stationary_speed_mps", "own_echo_distance_m", "own_echo_speed_mps"):
             v = getattr(self, name)
             _check(v >= 0 and math.isfinite(v), name, f"must be a finite number >= 0, got {v}")
-        _check(self.stationary_window_reports == 0 or 3 <= self.stationary_window_reports <= 1000,
-               "stationary_window_reports", f"must be 0 (off) or in [3, 1000], got {self.stationary_window_reports}")
+        _check(self.stationary_window_s >= 0 and math.isfinite(self.stationary_window_s), "stationary_window_s",
+               f"must be a finite number >= 0 (0: off), got {self.stationary_window_s}")
         _check(0 < self.radar_alpha <= 1, "radar_alpha", f"must be in (0, 1], got {self.radar_alpha}")
         _check(self.stale_after_s > 0, "stale_after_s", f"must be > 0, got {self.stale_after_s}")
         _check(

@@ -37,3 +37,5 @@ surveillance:                 # ideal, as in the paper (1 Hz reports, no noise)
   adsb_rate_hz: 1.0
   radar_rate_hz: 1.0
   radar_range_m: 3000
+  position_noise_m: 0         # report noise, 1-sigma per horizontal axis (bench.table1 --noise-m overrides both)
+  altitude_noise_m: 0

@@ -76,7 +76,7 @@ tracking:
   max_accel_mps2: 15.0        # manoeuvre allowance added to the jump gate (0.5 a dt^2)
   radar_alpha: 0.5            # alpha-beta gain when velocity is estimated from positions
   stationary_speed_mps: 0.5   # slower than this (after 3 updates): observed static obstacle
-  stationary_window_reports: 20  # a radar track's last N positions test it stationary (slope test); 0: off
+  stationary_window_s: 20.0   # a radar track's positions of the last 20 s (20 at most) test it stationary; 0: off
   own_echo_distance_m: 50.0   # an ADS-B track this close to us...
   own_echo_speed_mps: 5.0     # ...and moving with us within this is our own echo
   future_tolerance_s: 1.0     # reports stamped further than this ahead of now are rejected

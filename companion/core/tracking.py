@@ -14,13 +14,15 @@ be equal never merge):
   at the second report, then ``x <- x_p + alpha r``, ``v <- v + (beta / dt) r`` with the residual
   ``r = z - x_p`` and the Benedict-Bordner gain ``beta = alpha^2 / (2 - alpha)``
   (``tracking.radar_alpha``). The first reports use the larger least-squares gains of their
-  count instead (an expanding-memory start: the fit of the positions so far), until they fall
-  to the steady ones (the 7th report at the default 0.5). Constant-velocity targets are tracked
-  without lag.
+  count instead (an expanding-memory start: through the 5th report the track is exactly the
+  straight-line fit of its positions so far), until they fall to the steady ones (from the 7th
+  report on at the default 0.5). Constant-velocity targets are tracked without lag.
 - Stationary (velocity 0, no uncertainty growth): declared by the report, or observed. A
   position-only track is observed stationary after 3 updates while its alpha-beta speed is below
-  ``stationary_speed_mps``; once it has :data:`STATIONARY_WINDOW_MIN` positions in its window of
-  the last ``stationary_window_reports``, a **slope test** decides instead (:func:`window_slope`).
+  ``stationary_speed_mps``; once it has :data:`STATIONARY_WINDOW_MIN` positions in its window
+  (the last ``stationary_window_s``, at most :data:`STATIONARY_WINDOW_SAMPLES` evenly spaced
+  positions), a **slope test** on each position the window takes decides instead
+  (:func:`window_slope`); reports in between keep the decision.
   The alpha-beta velocity of a still obstacle carries about 0.2 sigma / T of noise per axis (about
   1 m/s in 3-D at 3 m and 1 Hz), which its predicted position turns into drift; a least-squares slope over N
   reports carries sigma sqrt(12 / (N (N^2 - 1))) / T (0.12 m/s at N = 20). The track is
@@ -106,8 +108,11 @@ FUTURE_TOLERANCE_S = 1.0
 JUMP_REINIT_COUNT = 3
 #: Updates needed before a slow track counts as an observed stationary obstacle.
 STATIONARY_MIN_UPDATES = 3
-#: Positions a track's window needs before the slope test replaces the alpha-beta speed test.
+#: Positions a track's window needs before the slope test replaces the alpha-beta speed test,
+#: and the most it keeps: one every ``stationary_window_s / STATIONARY_WINDOW_SAMPLES`` seconds
+#: (10 % early allowed for jitter), so the test costs the same at any report rate.
 STATIONARY_WINDOW_MIN = 8
+STATIONARY_WINDOW_SAMPLES = 20
 #: Chi-square (3 degrees of freedom) limits of the slope test: a moving track becomes stationary
 #: when its window's slope is not significant at 5 % (7.81), a stationary one moves again only
 #: when the slope is significant at 0.1 % (16.27). The hysteresis keeps an obstacle from
@@ -626,11 +631,17 @@ class Tracker:
 
         updates += 1
         window = None if vel_valid or declared_static else self._win.get(key)
-        if window is not None:
+        sampled = False
+        if window is not None and t - window[-1][0] >= 0.9 * cfg.stationary_window_s / STATIONARY_WINDOW_SAMPLES:
             window.append((t, z[0], z[1], z[2]))
+            while t - window[0][0] > cfg.stationary_window_s:
+                window.popleft()
+            sampled = True
         if declared_static:
             stationary = True
-        elif window is not None and len(window) >= min(STATIONARY_WINDOW_MIN, window.maxlen or 0):
+        elif window is not None and len(window) >= STATIONARY_WINDOW_MIN and not sampled:
+            stationary = self._sr[row]  # between the window's positions: the last test's answer
+        elif window is not None and len(window) >= STATIONARY_WINDOW_MIN:
             v_ls, chi2 = window_slope(window, cfg.position_sigma_m)
             was_stationary = self._sr[row]
             limit = STATIONARY_LEAVE_CHI2 if was_stationary else STATIONARY_ENTER_CHI2
@@ -717,10 +728,10 @@ class Tracker:
         growth = 0.0 if stationary else cfg.coast_sigma_growth_mps
         self._fr[row] = [*z, *v, t, sigma, growth]
         self._ir[row] = [1 if known else 0, 1, 0]
-        if known or not cfg.stationary_window_reports:
+        if known or not cfg.stationary_window_s:
             self._win.pop(key, None)
         else:
-            self._win[key] = deque([(t, z[0], z[1], z[2])], maxlen=cfg.stationary_window_reports)
+            self._win[key] = deque([(t, z[0], z[1], z[2])], maxlen=STATIONARY_WINDOW_SAMPLES)
         self._dirty.add(row)
         self._ids[row] = key[1]
         self._radar[row] = key[0]
@@ -851,6 +862,8 @@ __all__ = [
     "JUMP_REINIT_COUNT",
     "MATURE_UPDATES",
     "NO_EMITTER_TYPE",
+    "STATIONARY_WINDOW_MIN",
+    "STATIONARY_WINDOW_SAMPLES",
     "SUSPECT_REASONS",
     "TWIN_BIT",
     "SuspectEvent",

@@ -119,3 +119,21 @@ def test_bad_arena_files_name_the_key():
         arena_from_dict({**base, "route": base["route"][:1]}, "a.yaml")
     with pytest.raises(ConfigError, match=r"^a.yaml: bogus: unknown key"):
         arena_from_dict({**base, "bogus": 1}, "a.yaml")
+
+
+def test_arena_report_noise_reaches_the_scenario_and_the_table1_bench() -> None:
+    import dataclasses
+
+    from bench import table1 as t1_bench
+
+    arena = load_arena()
+    assert arena.surveillance.position_noise_m == 0.0 == arena.surveillance.altitude_noise_m  # the paper's ideal
+    noisy = dataclasses.replace(arena, surveillance=dataclasses.replace(
+        arena.surveillance, position_noise_m=3.0, altitude_noise_m=2.0))
+    sv = arena_scenario(noisy, 10, 0, 0).surveillance
+    assert (sv.position_noise_m, sv.altitude_noise_m) == (3.0, 2.0)
+    # the bench's override, and a bad one named
+    res = t1_bench.run([(2, 0)], 1, strategies=("none",), workers=1, quiet=True, noise_m=4.0)
+    assert res["noise_m"] == [4.0, 4.0] and res["rows"][0]["none"]["arenas"] == 1
+    with pytest.raises(ValueError, match="--noise-m"):
+        t1_bench.run([(2, 0)], 1, strategies=("none",), workers=1, quiet=True, noise_m=-1.0)

@@ -1,5 +1,5 @@
-"""Stationarity of position-only (radar) tracks by a slope test over the last
-``tracking.stationary_window_reports`` positions, instead of the alpha-beta speed alone: a still
+"""Stationarity of position-only (radar) tracks by a slope test over the positions of the last
+``tracking.stationary_window_s``, instead of the alpha-beta speed alone: a still
 obstacle stays still in the picture (no spurious velocity drifting its predicted position into a
 plan), a mover is not frozen, and an obstacle that starts to move is released with its velocity."""
 
@@ -61,7 +61,7 @@ def test_window_slope_reference_values() -> None:
 def test_a_still_radar_obstacle_stays_still_and_does_not_drift() -> None:
     positions = noisy(np.tile(P0, (300, 1)), seed=11)
     win = fly(CFG, positions)
-    old = fly(dataclasses.replace(CFG, stationary_window_reports=0), positions)
+    old = fly(dataclasses.replace(CFG, stationary_window_s=0), positions)
     settled = slice(STATIONARY_WINDOW_MIN + 2, None)
 
     def drift(run) -> np.ndarray:  # noqa: ANN001
@@ -116,7 +116,25 @@ def test_the_window_is_per_track_and_restarts_with_the_track() -> None:
     np.testing.assert_allclose(ts.vel_ned[0], [10.0, 0.0, 0.0], atol=1e-6)
 
 
+def test_the_window_is_in_seconds_whatever_the_report_rate() -> None:
+    # 10 Hz reports: the window keeps one position a second (not the last 20 reports, 2 s, whose
+    # slope test could not tell a 3 m/s mover from a still obstacle), so a still obstacle settles
+    # as it does at 1 Hz and a slow mover is not frozen
+    t = np.arange(0.0, 60.0, 0.1)
+    still = P0 + np.random.default_rng(4).normal(0.0, NOISE_M, (t.size, 3))
+    v = np.array([1.5, 0.0, 0.0])
+    mover = P0 + t[:, None] * v + np.random.default_rng(5).normal(0.0, NOISE_M, (t.size, 3))
+    for path, want in ((still, True), (mover, False)):
+        trk = Tracker(CFG)
+        states = []
+        for tk, p in zip(t, path):
+            trk.update(radar(float(tk), p), now=float(tk))
+            states.append(bool(trk.predict(float(tk)).stationary[0]))
+        settled = states[int(25 / 0.1):]  # past one full window
+        assert np.mean([s == want for s in settled]) > 0.97, (want, np.mean(settled))
+
+
 def test_a_bad_window_is_named() -> None:
-    with pytest.raises(ConfigError, match="tracking.stationary_window_reports"):
-        config_from_dict({"tracking": {"stationary_window_reports": 2}})
-    assert config_from_dict({"tracking": {"stationary_window_reports": 0}}).tracking.stationary_window_reports == 0
+    with pytest.raises(ConfigError, match="tracking.stationary_window_s"):
+        config_from_dict({"tracking": {"stationary_window_s": -1}})
+    assert config_from_dict({"tracking": {"stationary_window_s": 0}}).tracking.stationary_window_s == 0

@@ -357,12 +357,12 @@ def test_the_track_set_counts_each_tracks_reports() -> None:
 
 
 def test_a_young_radar_track_is_the_least_squares_line_of_its_positions() -> None:
-    # the expanding-memory start: until the gains fall to the steady alpha-beta ones (the 6th
-    # report at alpha 0.5), velocity and position are exactly the straight-line fit so far, not a
+    # the expanding-memory start: until the gains fall to the steady alpha-beta ones (beta from
+    # the 6th report on at alpha 0.5), velocity and position are exactly the straight-line fit so far, not a
     # two-point difference that the steady beta (1/6) takes many reports to forget
     rng = np.random.default_rng(1)
     z = np.array([1000.0, 0.0, -100.0]) + np.arange(5)[:, None] * np.array([5.0, -12.0, 0.0]) + rng.normal(0, 3, (5, 3))
-    tr = Tracker(dataclasses.replace(CFG, stationary_window_reports=0))
+    tr = Tracker(dataclasses.replace(CFG, stationary_window_s=0))
     for k in range(5):
         tr.update(radar(float(k), n=z[k, 0], e=z[k, 1], alt=-z[k, 2]), now=float(k))
         if k:

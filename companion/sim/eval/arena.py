@@ -99,6 +99,8 @@ class ArenaSurveillance:
     adsb_rate_hz: float = 1.0
     radar_rate_hz: float = 1.0
     radar_range_m: float = 3000.0
+    position_noise_m: float = 0.0  # report position noise, 1-sigma per horizontal axis (0: ideal, as in the paper)
+    altitude_noise_m: float = 0.0  # report altitude noise, 1-sigma
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -237,7 +239,8 @@ def arena_scenario(arena: ArenaSpec, n_static: int, n_moving: int, index: int, s
         "mission": [{"north_m": p.north_m, "east_m": p.east_m, "alt_m": p.alt_m} for p in arena.route],
         "traffic": traffic,
         "surveillance": {"adsb_rate_hz": sv.adsb_rate_hz, "radar_rate_hz": sv.radar_rate_hz,
-                         "radar_range_m": sv.radar_range_m, "seed": int(seed)},
+                         "radar_range_m": sv.radar_range_m, "position_noise_m": sv.position_noise_m,
+                         "altitude_noise_m": sv.altitude_noise_m, "seed": int(seed)},
     }
     return scenario_from_dict(data, source=data["name"])
 
