@@ -639,17 +639,17 @@ class Tracker:
             sampled = True
         if declared_static:
             stationary = True
-        elif window is not None and len(window) >= STATIONARY_WINDOW_MIN and not sampled:
-            stationary = self._sr[row]  # between the window's positions: the last test's answer
         elif window is not None and len(window) >= STATIONARY_WINDOW_MIN:
-            v_ls, chi2 = window_slope(window, cfg.position_sigma_m)
             was_stationary = self._sr[row]
-            limit = STATIONARY_LEAVE_CHI2 if was_stationary else STATIONARY_ENTER_CHI2
-            stationary = math.hypot(*v_ls) < cfg.stationary_speed_mps or chi2 <= limit
-            if was_stationary and not stationary:
-                # a still track's alpha-beta velocity restarts from 0 each report: the window's
-                # slope is the estimate of the motion that made it significant
-                new_v = v_ls
+            stationary = was_stationary  # between the window's positions: the last test's answer
+            if sampled:
+                v_ls, chi2 = window_slope(window, cfg.position_sigma_m)
+                limit = STATIONARY_LEAVE_CHI2 if was_stationary else STATIONARY_ENTER_CHI2
+                stationary = math.hypot(*v_ls) < cfg.stationary_speed_mps or chi2 <= limit
+                if was_stationary and not stationary:
+                    # a still track's alpha-beta velocity restarts from 0 each report: the
+                    # window's slope is the estimate of the motion that made it significant
+                    new_v = v_ls
         else:
             speed = math.sqrt(new_v[0] * new_v[0] + new_v[1] * new_v[1] + new_v[2] * new_v[2])
             stationary = updates >= STATIONARY_MIN_UPDATES and speed < cfg.stationary_speed_mps

@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from companion.core.detection import AlertState, Conflicts, SafetyVolume, closest_approach
 from companion.core.model import OwnState, ThreatLevel, Waypoint
-from companion.core.tracking import MATURE_UPDATES, STATIONARY_MIN_UPDATES
+from companion.core.tracking import STATIONARY_MIN_UPDATES
 from companion.planner import AvoidancePlan, RouteContext, ThreatInfo
 from companion.planner.clearance import Clearance, check
 from companion.planner.route import waypoints_ned
@@ -88,9 +88,7 @@ class TrackArrays:
         # ADSB_EMITTER_TYPE per track (tracking.NO_EMITTER_TYPE for radar and unknown)
         self.emitter_type = np.asarray(tracks.emitter_type)[sel]
         # reports folded into each track (tracking.MATURE_UPDATES where the source does not count)
-        upd = getattr(tracks, "updates", None)  # duck-typed track sets may not count reports
-        self.updates = (np.full(self.ids.shape[0], MATURE_UPDATES, np.int64) if upd is None
-                        else np.asarray(upd)[sel])
+        self.updates = np.asarray(tracks.updates)[sel]
         # a position-only (radar) track's velocity rests on two noisy positions until its third
         # report: the alert volume's uncertainty term does not cover that (see OptimalPlanner)
         self.young = self.is_radar & ~self.stationary & (self.updates < STATIONARY_MIN_UPDATES)
