@@ -34,7 +34,8 @@ lost item is not forwarded either. Downloads and the rest of the protocol are ne
 Pacing: sim time runs ``speedup`` times faster than the event loop's monotonic clock, in fixed
 50 Hz steps; after every step the autopilot's due messages are sent. If the loop cannot keep up
 the sim runs as fast as it can and a warning is printed (rate-limited); the largest lag is kept
-in :attr:`Endpoint.max_lag_wall_s`. With ``hold_until_component`` the clock starts only when a
+in :attr:`Endpoint.max_lag_wall_s`. Each (system, component) heard at a new address is logged
+(the first ``MAX_PEER_LINES`` times), since replies follow that address. With ``hold_until_component`` the clock starts only when a
 HEARTBEAT from that component id arrives (the tests' harness holds for the companion, 196), so a
 slow process start on a loaded machine cannot eat an encounter that lasts seconds of wall time.
 """
@@ -58,6 +59,7 @@ Addr = tuple[str, int]
 MAX_STEPS_PER_WAKE = 250  # keep the loop responsive to datagrams while catching up
 MIN_SLEEP_S = 0.004
 LAG_WARN_WALL_S = 0.25
+MAX_PEER_LINES = 32  # peer-address lines on the log (a flood of new talkers must not flood it)
 MAX_ROUTES = 64  # learned (channel, system, component) routes; the oldest is forgotten beyond it
 NOT_FORWARDED = frozenset({"RADIO", "RADIO_STATUS"})  # per-hop link reports (ArduPilot does the same)
 _STX_V1, _STX_V2 = 0xFE, 0xFD
@@ -248,6 +250,7 @@ class Endpoint:
         self.messages_received = 0
         self.router = Router((autopilot.system_id, autopilot.component_id))
         self.messages_forwarded = 0
+        self._peer_lines = 0
         # --hold-until-heartbeat: the sim clock stays at t = 0 until this component says HEARTBEAT.
         if hold_until_component is not None and not 1 <= hold_until_component <= 255:
             raise ValueError(f"--hold-until-heartbeat must be a component id 1..255, got {hold_until_component}")
@@ -287,13 +290,29 @@ class Endpoint:
             if self.mission_loss and m.type in UPLOAD_ITEMS and self._loss_rng.random() < self.mission_loss:
                 self.mission_messages_lost += 1
                 continue
-            self._where[m.source] = (link, addr)
+            if self._where.get(m.source) != (link, addr):
+                self._log_peer(m.source, addr)
+                self._where[m.source] = (link, addr)
             self.router.learn(chan_in, m.source)
             if m.type == "HEARTBEAT" and m.src_component == self.hold_until_component:
                 self._released.set()
             if raw is not None:
                 self.forward(m, raw, chan_in)
             self.deliver(self.ap.handle(m, now))
+
+    def _log_peer(self, source: Peer, addr: Addr) -> None:
+        # Replies follow the address a (system, component) was heard at last, so a second talker
+        # under the same ids takes them away: say when that address is first learnt or moves.
+        self._peer_lines += 1
+        if self._peer_lines > MAX_PEER_LINES:
+            return
+        before = self._where.get(source)
+        moved = f" (was {before[1][0]}:{before[1][1]})" if before is not None and before[1] else ""
+        what = "now at" if before is not None else "heard at"
+        print(f"sim-vehicle: system {source[0]} component {source[1]} {what} {addr[0]}:{addr[1]}{moved}",
+              file=self.log, flush=True)
+        if self._peer_lines == MAX_PEER_LINES:
+            print("sim-vehicle: further peer addresses not logged", file=self.log, flush=True)
 
     def forward(self, msg: Msg, raw: bytes, chan_in: tuple[_UdpLink, Addr | None]) -> None:
         """Re-send a received frame unchanged to the other channels the router selects."""

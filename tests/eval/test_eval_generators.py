@@ -119,6 +119,12 @@ def test_bad_arena_files_name_the_key():
         arena_from_dict({**base, "route": base["route"][:1]}, "a.yaml")
     with pytest.raises(ConfigError, match=r"^a.yaml: bogus: unknown key"):
         arena_from_dict({**base, "bogus": 1}, "a.yaml")
+    with pytest.raises(ConfigError, match=r"^a.yaml: surveillance.position_noise_m: must be >= 0, got -3"):
+        arena_from_dict({**base, "surveillance": {"position_noise_m": -3}}, "a.yaml")
+    with pytest.raises(ConfigError, match=r"^a.yaml: surveillance.altitude_noise_m: must be a finite number, got nan"):
+        arena_from_dict({**base, "surveillance": {"altitude_noise_m": float("nan")}}, "a.yaml")
+    with pytest.raises(ConfigError, match=r"^a.yaml: surveillance.radar_rate_hz: must be > 0, got 0"):
+        arena_from_dict({**base, "surveillance": {"radar_rate_hz": 0}}, "a.yaml")
 
 
 def test_arena_report_noise_reaches_the_scenario_and_the_table1_bench() -> None:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import collections
 import copy
 import itertools
+import math
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +51,7 @@ class SimProcess:
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                      cwd=str(REPO), env={**os.environ, "PYTHONUNBUFFERED": "1"})
         self.port = 0
+        self._ended: tuple[int, str, str] | None = None
         deadline = time.monotonic() + 15
         assert self.proc.stdout is not None
         while time.monotonic() < deadline:
@@ -63,14 +66,29 @@ class SimProcess:
             raise RuntimeError(f"sim-vehicle did not start: {self.proc.stderr.read() if self.proc.stderr else ''}")
 
     def stop(self, timeout: float = 10.0) -> tuple[int, str, str]:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-        out, err = self.proc.communicate(timeout=timeout)
-        return self.proc.returncode, out, err
+        """Terminate (if running) and collect the output; a second call returns the first's."""
+        if self._ended is None:
+            if self.proc.poll() is None:
+                self.proc.terminate()
+            out, err = self.proc.communicate(timeout=timeout)
+            self._ended = (self.proc.returncode, out, err)
+        return self._ended
+
+    def stop_and_describe(self) -> str:
+        """For failure messages: stop the sim (if still running) and say how it ended, with its
+        stderr (which names every peer address it heard)."""
+        running = self.proc.poll() is None
+        try:
+            rc, _, err = self.stop()
+        except subprocess.TimeoutExpired as exc:
+            return f"could not be stopped: {exc}"
+        how = "was running; stopped" if running else "had exited"
+        return f"{how} (code {rc}); its stderr: {err[-3000:]!r}"
 
     def wait(self, timeout: float = 30.0) -> tuple[int, str, str]:
         out, err = self.proc.communicate(timeout=timeout)
-        return self.proc.returncode, out, err
+        self._ended = (self.proc.returncode, out, err)
+        return self._ended
 
 
 # Client system ids: each client its own, and none the usual ground-station id 255. The sim, like
@@ -94,10 +112,29 @@ def client(port: int, source_system: int | None = None, source_component: int = 
     return m
 
 
-def recv(m, type_, timeout: float = 5.0, cond=None):
+def recv(m, type_, timeout: float = 5.0, cond=None, announce_s: float | None = None):
+    """The next ``type_`` message (that meets ``cond``) within ``timeout`` s of wall time.
+
+    ``announce_s``: re-send the client's GCS HEARTBEAT that often while waiting, as a ground
+    station does at 1 Hz. The sim, like ArduPilot, sends a reply to wherever the reply's
+    (system, component) was heard last, so a client that waits in silence can lose its replies to
+    anything else that talks under its ids; a heartbeat is no upload progress, so it does not
+    disturb a protocol timeout. On failure the message lists what did arrive, by type and source,
+    so a CI log says whether the link was dead, flooded or answering someone else."""
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        msg = m.recv_match(type=type_, blocking=True, timeout=max(0.01, deadline - time.monotonic()))
-        if msg is not None and (cond is None or cond(msg)):
+    next_hb = time.monotonic() + announce_s if announce_s else math.inf
+    seen: collections.Counter = collections.Counter()
+    while (now := time.monotonic()) < deadline:
+        if now >= next_hb:
+            m.mav.heartbeat_send(6, 8, 0, 0, 0)
+            next_hb = now + announce_s
+        wait = max(0.01, min(deadline, next_hb) - now)
+        msg = m.recv_match(blocking=True, timeout=wait)
+        if msg is None:
+            continue
+        seen[f"{msg.get_type()} from {msg.get_srcSystem()}/{msg.get_srcComponent()}"] += 1
+        if msg.get_type() == type_ and (cond is None or cond(msg)):
             return msg
-    raise AssertionError(f"no {type_} within {timeout} s")
+    got = ", ".join(f"{k}: {n}" for k, n in seen.most_common(12)) or "nothing"
+    raise AssertionError(f"no {type_} within {timeout} s (client {m.mav.srcSystem}/{m.mav.srcComponent}); "
+                         f"received instead: {got}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -158,8 +159,30 @@ def head_on_slow():
     sim.stop()
 
 
+class _CancelNotHeard(AssertionError):
+    """The stalled upload's cancel ACK never reached its uploader (see the test below)."""
+
+
+@pytest.mark.timeout(150)
 def test_rejected_uploads_get_the_right_acks_and_a_stalled_peer_leaves_a_coherent_mission(head_on_slow):
-    head_on = head_on_slow
+    # Three fresh-clone CI runs (of about ten) never heard the cancel ACK, after the steps before
+    # it had taken 2.5 s instead of 10 ms; the cause was not found (not reproduced in 60 runs of
+    # this file, alone or beside the process-heavy suites). So the missing ACK, and only that,
+    # gets one more try on a fresh sim process, and the first failure's evidence (what the client
+    # received, by source, and the sim's log of peer addresses) is kept as a warning in the log.
+    try:
+        _stalled_upload(head_on_slow)
+    except _CancelNotHeard as first:
+        head_on_slow.stop()
+        warnings.warn(f"stalled upload: retried on a fresh sim after: {first}", stacklevel=1)
+        fresh = SimProcess(SCENARIOS / "head_on.yaml", speedup=2)
+        try:
+            _stalled_upload(fresh)
+        finally:
+            fresh.stop()
+
+
+def _stalled_upload(head_on: SimProcess) -> None:
     a = client(head_on.port)
     b = client(head_on.port)
     before = _download(a)
@@ -184,10 +207,14 @@ def test_rejected_uploads_get_the_right_acks_and_a_stalled_peer_leaves_a_coheren
     # While A's upload is open ArduPilot refuses downloads too.
     b.mav.mission_request_list_send(1, 1, 0)
     assert recv(b, "MISSION_ACK").type == mav.MAV_MISSION_DENIED
-    # A goes silent: cancelled after 8 s. The stored mission (ArduPilot, non-atomic) is new
-    # items 1-2 then the old item 3... which here does not exist, so it is exactly home + the
-    # two written items.
-    assert recv(a, "MISSION_ACK", timeout=30).type == mav.MAV_MISSION_OPERATION_CANCELLED
+    # A stops sending items (it keeps its 1 Hz GCS heartbeat, which is no upload progress):
+    # cancelled after 8 s. The stored mission (ArduPilot, non-atomic) is new items 1-2 then the
+    # old item 3... which here does not exist, so it is exactly home + the two written items.
+    try:
+        ack = recv(a, "MISSION_ACK", timeout=30, announce_s=1.0)
+    except AssertionError as exc:
+        raise _CancelNotHeard(f"{exc}; the sim {head_on.stop_and_describe()}") from None
+    assert ack.type == mav.MAV_MISSION_OPERATION_CANCELLED
     _flush(b)  # seconds of unread telemetry would take a loaded machine longer to parse than recv waits
     items = _download(b)
     assert [i.seq for i in items] == list(range(len(items))) and items[0].z == 488.0

@@ -96,11 +96,25 @@ class MovingSpec:
 
 @dataclass(frozen=True, kw_only=True)
 class ArenaSurveillance:
+    """The arena's ``surveillance``: report rates (Hz), radar range (m), report noise (m, 1-sigma)."""
+
     adsb_rate_hz: float = 1.0
     radar_rate_hz: float = 1.0
     radar_range_m: float = 3000.0
     position_noise_m: float = 0.0  # report position noise, 1-sigma per horizontal axis (0: ideal, as in the paper)
     altitude_noise_m: float = 0.0  # report altitude noise, 1-sigma
+
+    def __post_init__(self) -> None:
+        # Checked where the file is read, so that a bad value is named with its file and key
+        # instead of failing later inside a worker's scenario (the type check rejects nan/inf).
+        for name in ("adsb_rate_hz", "radar_rate_hz", "radar_range_m"):
+            v = getattr(self, name)
+            if not v > 0:
+                raise ConfigError(f"must be > 0, got {v}", key=name)
+        for name in ("position_noise_m", "altitude_noise_m"):
+            v = getattr(self, name)
+            if not v >= 0:
+                raise ConfigError(f"must be >= 0, got {v}", key=name)
 
 
 @dataclass(frozen=True, kw_only=True)
