@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import errno
 import os
 import signal
 import socket
 import subprocess
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,6 +64,19 @@ def _tcp_free(port: int) -> bool:
         except OSError:
             return False
     return True
+
+
+def _spawn(cmd: list[str], **kwargs) -> subprocess.Popen:  # noqa: ANN003 - Popen's own keywords
+    """``subprocess.Popen``, tried once more after 0.5 s if the exec fails with EFAULT ("Bad
+    address"): one fresh-clone CI run had that from ArduPlane's exec, a transient fault of the
+    machine (the same binary and arguments ran in every other flight). Other errors raise."""
+    try:
+        return subprocess.Popen(cmd, **kwargs)
+    except OSError as exc:
+        if exc.errno != errno.EFAULT:
+            raise
+        time.sleep(0.5)
+        return subprocess.Popen(cmd, **kwargs)
 
 
 def free_udp_port() -> int:
@@ -155,8 +170,8 @@ def start_ardupilot(kind: str, workdir: Path, *, gcs_port: int, companion_port: 
            "--serial0", f"udpclient:127.0.0.1:{gcs_port}", "--serial1", serial1, "--serial2", "none", "-w"]
     log_path = workdir / "sitl.log"
     with open(log_path, "wb") as log:
-        p = subprocess.Popen(cmd, cwd=workdir, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             start_new_session=True)
+        p = _spawn(cmd, cwd=workdir, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                   start_new_session=True)
     return Process(p, log_path), n
 
 
@@ -187,7 +202,7 @@ def start_px4(kind: str, workdir: Path, *, home: tuple[float, float, float], spe
                PATH=f"{bindir}{os.pathsep}{os.environ.get('PATH', '/usr/bin:/bin')}")
     log_path = workdir / "sitl.log"
     with open(log_path, "wb") as log:
-        p = subprocess.Popen([str(bindir / "px4"), "-d", "-i", str(n), str(d / "etc")], cwd=rootfs, env=env,
-                             stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
-                             preexec_fn=die_with_parent)
+        p = _spawn([str(bindir / "px4"), "-d", "-i", str(n), str(d / "etc")], cwd=rootfs, env=env,
+                   stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+                   preexec_fn=die_with_parent)
     return Process(p, log_path), n

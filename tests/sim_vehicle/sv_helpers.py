@@ -75,15 +75,17 @@ class SimProcess:
         return self._ended
 
     def stop_and_describe(self) -> str:
-        """For failure messages: stop the sim (if still running) and say how it ended, with its
-        stderr (which names every peer address it heard)."""
+        """For failure messages: stop the sim (if still running) and say how it ended: its last
+        stdout line (``finished at t=..., completed=...``) and its stderr (which names every peer
+        address it heard)."""
         running = self.proc.poll() is None
         try:
-            rc, _, err = self.stop()
+            rc, out, err = self.stop()
         except subprocess.TimeoutExpired as exc:
             return f"could not be stopped: {exc}"
         how = "was running; stopped" if running else "had exited"
-        return f"{how} (code {rc}); its stderr: {err[-3000:]!r}"
+        last = out.strip().splitlines()[-1] if out.strip() else ""
+        return f"{how} (code {rc}); its last line: {last!r}; its stderr: {err[-3000:]!r}"
 
     def wait(self, timeout: float = 30.0) -> tuple[int, str, str]:
         out, err = self.proc.communicate(timeout=timeout)

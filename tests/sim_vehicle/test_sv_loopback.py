@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 import time
-import warnings
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -159,32 +158,16 @@ def head_on_slow():
     sim.stop()
 
 
-class _CancelNotHeard(AssertionError):
-    """The stalled upload's cancel ACK never reached its uploader (see the test below)."""
-
-
-@pytest.mark.timeout(150)
 def test_rejected_uploads_get_the_right_acks_and_a_stalled_peer_leaves_a_coherent_mission(head_on_slow):
-    # Three fresh-clone CI runs (of about ten) never heard the cancel ACK, after the steps before
-    # it had taken 2.5 s instead of 10 ms; the cause was not found (not reproduced in 60 runs of
-    # this file, alone or beside the process-heavy suites). So the missing ACK, and only that,
-    # gets one more try on a fresh sim process, and the first failure's evidence (what the client
-    # received, by source, and the sim's log of peer addresses) is kept as a warning in the log.
-    try:
-        _stalled_upload(head_on_slow)
-    except _CancelNotHeard as first:
-        head_on_slow.stop()
-        warnings.warn(f"stalled upload: retried on a fresh sim after: {first}", stacklevel=1)
-        fresh = SimProcess(SCENARIOS / "head_on.yaml", speedup=2)
-        try:
-            _stalled_upload(fresh)
-        finally:
-            fresh.stop()
-
-
-def _stalled_upload(head_on: SimProcess) -> None:
+    head_on = head_on_slow
     a = client(head_on.port)
     b = client(head_on.port)
+    # The vehicle starts on item 1, the start point, and sequences to item 2 on its first step.
+    # The first upload below truncates the stored mission to 2 items at once (ArduPilot is not
+    # atomic): made before that first step, it leaves item 1 the last, the vehicle completes the
+    # mission at t = 0 and the sim exits after its linger, so no cancel ACK can ever come. A
+    # client in a warm test process gets here within the sim's first 10 ms; three CI runs did.
+    recv(a, "MISSION_CURRENT", cond=lambda c: c.seq == 2)
     before = _download(a)
     # Unsupported command (NAV_LAND) at item 1.
     a.mav.mission_count_send(1, 1, 2, 0)
@@ -213,7 +196,7 @@ def _stalled_upload(head_on: SimProcess) -> None:
     try:
         ack = recv(a, "MISSION_ACK", timeout=30, announce_s=1.0)
     except AssertionError as exc:
-        raise _CancelNotHeard(f"{exc}; the sim {head_on.stop_and_describe()}") from None
+        raise AssertionError(f"{exc}; the sim {head_on.stop_and_describe()}") from None
     assert ack.type == mav.MAV_MISSION_OPERATION_CANCELLED
     _flush(b)  # seconds of unread telemetry would take a loaded machine longer to parse than recv waits
     items = _download(b)
@@ -311,3 +294,23 @@ def test_hold_until_heartbeat_keeps_the_clock_at_zero_until_that_component_says_
         recv(comp, "GLOBAL_POSITION_INT", timeout=5)
     finally:
         sim.stop()
+
+
+def test_the_sim_logs_each_peer_address_and_when_it_moves():
+    """Replies follow the address a (system, component) was heard at last, so two programs under
+    the same ids take each other's replies: the sim's stderr says when that address moves."""
+    sim = SimProcess(SCENARIOS / "head_on.yaml", speedup=10)
+    try:
+        one = client(sim.port, source_system=210)
+        recv(one, "HEARTBEAT", cond=lambda h: h.get_srcSystem() == 1)
+        two = client(sim.port, source_system=210)  # same ids, another socket
+        recv(two, "HEARTBEAT", cond=lambda h: h.get_srcSystem() == 1)  # the sim has heard it
+        one.mav.heartbeat_send(6, 8, 0, 0, 0)
+        recv(two, "HEARTBEAT", cond=lambda h: h.get_srcSystem() == 210)  # forwarded: the sim has read it
+    finally:
+        _, _, err = sim.stop()
+    p1, p2 = one.port.getsockname()[1], two.port.getsockname()[1]
+    lines = [ln for ln in err.splitlines() if "component 190" in ln]
+    assert lines == [f"sim-vehicle: system 210 component 190 heard at 127.0.0.1:{p1}",
+                     f"sim-vehicle: system 210 component 190 now at 127.0.0.1:{p2} (was 127.0.0.1:{p1})",
+                     f"sim-vehicle: system 210 component 190 now at 127.0.0.1:{p1} (was 127.0.0.1:{p2})"]
