@@ -35,9 +35,10 @@ Pacing: sim time runs ``speedup`` times faster than the event loop's monotonic c
 50 Hz steps; after every step the autopilot's due messages are sent. If the loop cannot keep up
 the sim runs as fast as it can and a warning is printed (rate-limited); the largest lag is kept
 in :attr:`Endpoint.max_lag_wall_s`. Each (system, component) heard at a new address is logged
-(the first ``MAX_PEER_LINES`` times), since replies follow that address. With ``hold_until_component`` the clock starts only when a
-HEARTBEAT from that component id arrives (the tests' harness holds for the companion, 196), so a
-slow process start on a loaded machine cannot eat an encounter that lasts seconds of wall time.
+(the first ``MAX_PEER_LINES`` times), since replies follow that address. With
+``hold_until_component`` the clock starts only when a HEARTBEAT from that component id arrives
+(the tests' harness holds for the companion, 196), so a slow process start on a loaded machine
+cannot eat an encounter that lasts seconds of wall time.
 """
 
 from __future__ import annotations
@@ -290,8 +291,9 @@ class Endpoint:
             if self.mission_loss and m.type in UPLOAD_ITEMS and self._loss_rng.random() < self.mission_loss:
                 self.mission_messages_lost += 1
                 continue
-            if self._where.get(m.source) != (link, addr):
-                self._log_peer(m.source, addr)
+            before = self._where.get(m.source)
+            if before != (link, addr):
+                self._log_peer(m.source, addr, None if before is None else before[1])
                 self._where[m.source] = (link, addr)
             self.router.learn(chan_in, m.source)
             if m.type == "HEARTBEAT" and m.src_component == self.hold_until_component:
@@ -300,17 +302,15 @@ class Endpoint:
                 self.forward(m, raw, chan_in)
             self.deliver(self.ap.handle(m, now))
 
-    def _log_peer(self, source: Peer, addr: Addr) -> None:
+    def _log_peer(self, source: Peer, addr: Addr, was: Addr | None) -> None:
         # Replies follow the address a (system, component) was heard at last, so a second talker
         # under the same ids takes them away: say when that address is first learnt or moves.
         self._peer_lines += 1
         if self._peer_lines > MAX_PEER_LINES:
             return
-        before = self._where.get(source)
-        moved = f" (was {before[1][0]}:{before[1][1]})" if before is not None and before[1] else ""
-        what = "now at" if before is not None else "heard at"
-        print(f"sim-vehicle: system {source[0]} component {source[1]} {what} {addr[0]}:{addr[1]}{moved}",
-              file=self.log, flush=True)
+        at = f"{addr[0]}:{addr[1]}"
+        where = f"heard at {at}" if was is None else f"now at {at} (was {was[0]}:{was[1]})"
+        print(f"sim-vehicle: system {source[0]} component {source[1]} {where}", file=self.log, flush=True)
         if self._peer_lines == MAX_PEER_LINES:
             print("sim-vehicle: further peer addresses not logged", file=self.log, flush=True)
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import collections
 import copy
 import itertools
-import math
 from pathlib import Path
 from typing import Any
 
@@ -114,24 +113,14 @@ def client(port: int, source_system: int | None = None, source_component: int = 
     return m
 
 
-def recv(m, type_, timeout: float = 5.0, cond=None, announce_s: float | None = None):
-    """The next ``type_`` message (that meets ``cond``) within ``timeout`` s of wall time.
-
-    ``announce_s``: re-send the client's GCS HEARTBEAT that often while waiting, as a ground
-    station does at 1 Hz. The sim, like ArduPilot, sends a reply to wherever the reply's
-    (system, component) was heard last, so a client that waits in silence can lose its replies to
-    anything else that talks under its ids; a heartbeat is no upload progress, so it does not
-    disturb a protocol timeout. On failure the message lists what did arrive, by type and source,
-    so a CI log says whether the link was dead, flooded or answering someone else."""
+def recv(m, type_, timeout: float = 5.0, cond=None):
+    """The next ``type_`` message (that meets ``cond``) within ``timeout`` s of wall time. On
+    failure the message lists what did arrive, by type and source, so a CI log says whether the
+    link was dead, flooded or answering someone else."""
     deadline = time.monotonic() + timeout
-    next_hb = time.monotonic() + announce_s if announce_s else math.inf
     seen: collections.Counter = collections.Counter()
     while (now := time.monotonic()) < deadline:
-        if now >= next_hb:
-            m.mav.heartbeat_send(6, 8, 0, 0, 0)
-            next_hb = now + announce_s
-        wait = max(0.01, min(deadline, next_hb) - now)
-        msg = m.recv_match(blocking=True, timeout=wait)
+        msg = m.recv_match(blocking=True, timeout=max(0.01, deadline - now))
         if msg is None:
             continue
         seen[f"{msg.get_type()} from {msg.get_srcSystem()}/{msg.get_srcComponent()}"] += 1

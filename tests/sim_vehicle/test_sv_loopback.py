@@ -190,11 +190,11 @@ def test_rejected_uploads_get_the_right_acks_and_a_stalled_peer_leaves_a_coheren
     # While A's upload is open ArduPilot refuses downloads too.
     b.mav.mission_request_list_send(1, 1, 0)
     assert recv(b, "MISSION_ACK").type == mav.MAV_MISSION_DENIED
-    # A stops sending items (it keeps its 1 Hz GCS heartbeat, which is no upload progress):
-    # cancelled after 8 s. The stored mission (ArduPilot, non-atomic) is new items 1-2 then the
-    # old item 3... which here does not exist, so it is exactly home + the two written items.
+    # A goes silent: cancelled after 8 s. The stored mission (ArduPilot, non-atomic) is new
+    # items 1-2 then the old item 3... which here does not exist, so it is exactly home + the
+    # two written items.
     try:
-        ack = recv(a, "MISSION_ACK", timeout=30, announce_s=1.0)
+        ack = recv(a, "MISSION_ACK", timeout=30)
     except AssertionError as exc:
         raise AssertionError(f"{exc}; the sim {head_on.stop_and_describe()}") from None
     assert ack.type == mav.MAV_MISSION_OPERATION_CANCELLED
