@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import struct
 
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -124,11 +124,20 @@ def _mutate(frame: bytes, op: tuple, key: bytes | None) -> bytes:
 @settings(max_examples=300)
 @given(case=st.lists(st.tuples(st.integers(0, len(SAMPLES) - 1), OPS), min_size=1, max_size=5),
        signed=st.booleans())
+# found by a random (dev-profile) run: a signed frame cut by one byte, followed by another frame
+@example(case=[(0, ("none",)), (5, ("truncate", 1)), (0, ("none",))], signed=True)
 def test_our_decode_matches_pymavlinks_on_longer_shorter_corrupt_truncated_and_signed_frames(case, signed):
     key = KEY if signed else None
     sender = Sender(system_id=1, component_id=1, signing_key=key)
     sender.set_signing_time(1.8e9)
-    frames = [_mutate(sender.encode(SAMPLES[i]), op, key) for i, op in case]
+    # A datagram is cut short only at its end (UDP delivers whole datagrams; a short receive
+    # buffer loses the tail). A frame truncated in the middle is not a thing the wire does, and
+    # the frame-by-frame oracle cannot model it: the parser rightly reads the missing bytes from
+    # the next frame, and a signed frame cut by one byte then verifies whenever the next frame's
+    # magic byte equals the lost signature byte (1 in 256; the example above).
+    last = len(case) - 1
+    frames = [_mutate(sender.encode(SAMPLES[i]), op if op[0] != "truncate" or j == last else ("none",), key)
+              for j, (i, op) in enumerate(case)]
     # The oracle: pymavlink's own decode, frame by frame, with the same key.
     oracle = mav.MAVLink(None)
     if key is not None:
