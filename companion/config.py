@@ -186,6 +186,9 @@ class PlannerConfig:
     commit_growth_mps: float = 1.0  # ... plus this much per second of prediction (track velocity error)
     commit_guard_fraction: float = 0.25  # ... and stay clear this fraction of the look-ahead past it
     max_side_tracks: int = 8  # pass sides are remembered against at most this many most imminent threats
+    # When no candidate of the fixed family resolves the threats, optimal searches a lattice of the
+    # predicted free space this far either side of the route for a gap (metres; 0: off).
+    gap_search_half_width_m: float = 1500.0
     rules_of_air: RulesOfAirConfig = field(default_factory=RulesOfAirConfig)  # give way to crewed traffic
 
     @property
@@ -204,6 +207,8 @@ class PlannerConfig:
             v = getattr(self, name)
             _check(v >= 0 and math.isfinite(v), name, f"must be a finite number >= 0, got {v}")
         _check(self.max_side_tracks >= 1, "max_side_tracks", f"must be >= 1, got {self.max_side_tracks}")
+        _check(self.gap_search_half_width_m >= 0 and math.isfinite(self.gap_search_half_width_m), "gap_search_half_width_m",
+               f"must be a finite number >= 0, got {self.gap_search_half_width_m}")
         _check(0 < self.cycle_hz <= 50, "cycle_hz", f"must be in (0, 50], got {self.cycle_hz}")
         _check(self.margin_m >= 0 and math.isfinite(self.margin_m), "margin_m", f"must be a finite number >= 0, got {self.margin_m}")
         _check(self.alert_margin_m >= 0 and math.isfinite(self.alert_margin_m), "alert_margin_m",

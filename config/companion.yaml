@@ -54,6 +54,7 @@ planner:
   commit_growth_mps: 1.0      # ...plus this much per second of prediction (track velocity error)
   commit_guard_fraction: 0.25 # ...and stay clear this fraction of the look-ahead beyond it
   max_side_tracks: 8          # pass sides are remembered against at most this many most imminent threats
+  gap_search_half_width_m: 1500.0 # no fixed candidate resolves the threats: search the predicted free space this far either side of the route (0: off; docs/planner.md)
   rules_of_air:               # give way to crewed traffic as a pilot expects (optimal only; docs/planner.md)
     enabled: false            # true: turn on (off by default for now, docs/planner.md); false: every intruder alike
     crewed_emitter_types: [1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12] # ADSB_EMITTER_TYPE values with a crew (LIGHT ... ULTRA_LIGHT; not UAV 14, obstacles 19)

@@ -132,3 +132,33 @@ def test_a_threat_at_the_volume_edge_is_one_alert_not_many() -> None:
         t += 0.5
     assert kinds == ["threat", "clear"]
     assert [e.TYPE for e in core._threat_events(t, on)] == ["threat"]  # a new alert after the clear
+
+
+def _near_threat_core() -> tuple[AvoidanceCore, float]:
+    # a head-on intruder close enough that the very first cycle, at the start point, avoids it
+    c = core()
+    for k in range(3):
+        t = 0.5 * k
+        c.on_report(TrafficReport(t_s=t, source="adsb", track_id=0xA1B2C3, north_m=1200.0 - 40.0 * t, east_m=10.0,
+                                  alt_m=100.0, v_north_mps=-40.0), t, own_at(0.0))
+    return c, 1.0
+
+
+def test_a_decision_at_the_start_point_splices_after_it_not_before_it() -> None:
+    # The vehicle sits on item 1 (the start point) and has not sequenced yet: current is 1. The
+    # avoidance must rejoin the route ahead (item 2), and its operator current must be 2, or
+    # every later re-plan would route the detour back to the start point behind the vehicle.
+    c, t = _near_threat_core()
+    r = c.cycle(t, OwnState(t_s=t, north_m=0.0, east_m=0.0, alt_m=100.0, v_north_mps=20.0, v_east_mps=0.0),
+                vehicle_current_seq=1)
+    assert r.change is not None and r.change.kind == "avoid"
+    assert r.change.spliced.operator_current_seq == 2
+    assert all(w.north_m > 0.0 for w in r.decision.plan.waypoints), "no waypoint back at or behind the start"
+
+
+def test_away_from_the_start_point_current_1_is_still_the_next_waypoint() -> None:
+    # 500 m short of item 1 (e.g. AUTO engaged away from it): item 1 is still to be flown
+    c, t = _near_threat_core()
+    own = OwnState(t_s=t, north_m=-500.0, east_m=0.0, alt_m=100.0, v_north_mps=20.0, v_east_mps=0.0)
+    r = c.cycle(t, own, vehicle_current_seq=1)
+    assert r.change is not None and r.change.spliced.operator_current_seq == 1

@@ -62,6 +62,7 @@ def test_partial_file_overrides_only_its_keys(tmp_path: Path) -> None:
         ({"planner": {"strategy": "best"}}, "planner.strategy", "optimal"),
         ({"planner": {"lateral_offsets_m": "x"}}, "planner.lateral_offsets_m", "list"),
         ({"planner": {"lateral_offsets_m": [1, "a"]}}, "planner.lateral_offsets_m[1]", "number"),
+        ({"planner": {"gap_search_half_width_m": -1}}, "planner.gap_search_half_width_m", ">= 0"),
         ({"tracking": {"drop_after_s": 1}}, "tracking.drop_after_s", "stale_after_s"),
         ({"mission": {"max_retries": 1.5}}, "mission.max_retries", "integer"),
         ({"mission": {"verify_uploads": "yes"}}, "mission.verify_uploads", "true or false"),

@@ -24,7 +24,7 @@ from typing import Any, Literal
 from companion.config import CompanionConfig
 from companion.core.events import ClearEvent, ErrorEvent, Event, ManoeuvreEvent, RestoreEvent, ThreatEvent, UploadEvent
 from companion.core.geo import GeoOrigin
-from companion.core.splice import SplicedMission, restore_mission, route_context, splice_avoidance
+from companion.core.splice import SplicedMission, mission_waypoints, restore_mission, route_context, splice_avoidance
 from companion.core.model import MissionItem, OwnState, ThreatLevel, TrafficReport, Waypoint
 from companion.planner import Decision, Planner, make_planner
 from companion.core.tracking import Tracker, TrackSet
@@ -130,6 +130,23 @@ class AvoidanceCore:
         cur = int(vehicle_current_seq)
         return cur if cur < len(self.operator_items) else None
 
+    def _past_start_point(self, op_cur: int, own: OwnState) -> int:
+        """``op_cur``, or the next waypoint's seq when ``op_cur`` is the mission's first waypoint
+        and the vehicle is already at it (horizontally within the acceptance radius), with more
+        to fly. An autopilot that starts AUTO on its own start point sequences past it on its
+        first step; a decision made before that must not take it for the next waypoint: the
+        route would begin behind the vehicle (as seen from anywhere along the detour), and every
+        re-plan of an avoidance spliced there would steer back to the start."""
+        if self.active is not None or self.operator_items is None:
+            return op_cur
+        wps = mission_waypoints(self.operator_items, self.home, flavour=self.flavour)  # type: ignore[arg-type]
+        if len(wps) < 2 or wps[0][0] != op_cur:
+            return op_cur
+        first = wps[0][1]
+        if math.hypot(first.north_m - own.north_m, first.east_m - own.east_m) > self.cfg.vehicle.acceptance_radius_m:
+            return op_cur
+        return wps[1][0]
+
     # ------------------------------------------------------------------ one decision cycle
     def cycle(self, now: float, own: OwnState, vehicle_current_seq: int, *, mission_complete: bool = False) -> CycleResult:
         """One decision. ``mission_complete``: the vehicle reached the last item of the mission it
@@ -149,6 +166,7 @@ class AvoidanceCore:
         op_cur = self.operator_current(vehicle_current_seq)
         if op_cur is None or self.operator_items is None:
             return CycleResult(decision=None, change=None, typed_events=(), tracks=tracks)
+        op_cur = self._past_start_point(op_cur, own)
         try:
             route = route_context(self.operator_items, op_cur, own, self.home, flavour=self.flavour)  # type: ignore[arg-type]
         except ValueError:

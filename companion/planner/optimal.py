@@ -29,8 +29,12 @@ keeping and restoring them, use ``margin_m`` throughout.
   smallest offsets on either side;
 - each held until one of three ends: just past the last conflict, three RS further, or the end
   of the look-ahead (no rejoin inside the window; small penalty);
-- *chains* (second stage, only if no first-stage candidate is clear, resolves the threats and
-  keeps every remembered side): lateral ``y1 -> y2`` and "climb, then sidestep", switching at
+- *gap search* (second stage, only if no first-stage candidate resolves the threats and keeps
+  every remembered side; :mod:`gap_search`, ``planner.gap_search_half_width_m``): the shortest
+  path through a lattice of the predicted free space, per altitude layer and inflation --
+  detours the offsets cannot express (a gap far to the side, staggered gaps);
+- *chains* (third stage, only when the gap search has nothing to offer: disabled, or no way
+  through at any inflation): lateral ``y1 -> y2`` and "climb, then sidestep", switching at
   a third, a half or two thirds of the look-ahead distance -- detours that thread a gap.
 
 Each candidate becomes knots ``entry (s0 + lead, y, h) -> hold end -> rejoin (s + lead, 0, 0)``
@@ -107,6 +111,7 @@ from companion.core.detection import AlertState, SafetyVolume, closest_approach
 from companion.core.model import Manoeuvre, OwnState, ThreatLevel, Waypoint
 from companion.planner import AvoidancePlan, Decision, RouteContext
 from companion.planner.clearance import check
+from companion.planner.gap_search import SLACK, Lattice, TrackField, blocked_cells, forward_costs, path_ends, shorten, trace_rows
 from companion.planner.common import (
     MAX_TAIL_WAYPOINTS,
     TrackArrays,
@@ -136,6 +141,13 @@ ENCOUNTER_HORIZON_FACTOR = 2.0  # candidates are checked over this many look-ahe
 FUTURE_PENALTY_RS = 2.0  # cost (in RS) of a conflict just past the look-ahead (tapering to 0 at H2)
 BEST_EFFORT_GAIN_M = 10.0  # a best effort replaces a blocked plan only if its margin is this much better
 SIDE_MIN_FRACTION = 0.5  # a pass-side component counts from this fraction of the volume's extent
+# The gap search's lattice (planner.gap_search_half_width_m sets its width; see gap_search.py)
+GAP_DS_M = 50.0  # column spacing along the route
+GAP_DY_M = 25.0  # row spacing across it
+GAP_MAX_STEP = 3  # rows per column: crossings up to atan(3 * 25 / 50) = 56 degrees
+GAP_BUFFER_M = 0.5 * GAP_DY_M  # half a row
+GAP_ALT_SPARE_M = 5.0  # the floor and ceiling layers sit this far inside the altitude limits
+GAP_VELOCITY_BASE_S = 10.0  # a track's route-frame velocity: its positions now and this much later
 
 
 class _Cand(NamedTuple):
@@ -321,7 +333,7 @@ class OptimalPlanner:
         # own avoidance turn would otherwise re-classify it (after turning right away from a
         # head-on, the intruder converges from our left)
         self.encounters: dict[int, Encounter] = {}
-        self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0}
+        self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0, "gap_searches": 0}
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
         self._v_force = self.limits.cruise_speed_mps  # speed the vehicle holds (m/s)
         self._plan_base_speed = self.limits.cruise_speed_mps  # speed in force when the plan was made
@@ -352,10 +364,17 @@ class OptimalPlanner:
             return ()
         return _KnotBatch(frame, [tuple(knots)]).waypoints(0)
 
-    def _nominal_knots(self, s0: float, y0: float, h0: float, v: float) -> tuple:
+    def _nominal_knots(self, s0: float, y0: float, h0: float, v: float, length_m: float) -> tuple:
+        """"Back onto the route now": one knot on the route a turn's lead ahead, or none (straight
+        to the next route waypoint) when already on the route, or when that knot would lie past
+        the route's end (``length_m``): the vehicle then heads for the last waypoint directly,
+        whatever the angle, and that is the trajectory to check."""
         if abs(y0) <= self.limits.acceptance_radius_m and abs(h0) <= 10.0:
             return ()
-        return ((s0 + self._lead(y0, h0, v), 0.0, 0.0, None),)
+        s_in = s0 + self._lead(y0, h0, v)
+        if s_in >= length_m:
+            return ()
+        return ((s_in, 0.0, 0.0, None),)
 
     def _kind(self, knots, y0: float, h0: float, speed: float | None, rs: float, ext: float) -> Manoeuvre:  # noqa: ANN001
         """The manoeuvre a plan is reported as: a speed change, else the side of the route (or the
@@ -521,6 +540,110 @@ class OptimalPlanner:
         ok_c = np.logical_and.reduceat(ok, np.cumsum([0] + n_chk[:-1]))
         return [c for c, keep in zip(out, ok_c.tolist()) if keep]
 
+    def _gap_field(self, frame: RouteFrame, ta: TrackArrays) -> TrackField:
+        """The tracks in the route frame for the gap search: positions, and velocities from the
+        positions now and ``GAP_VELOCITY_BASE_S`` later (so a curved route frame is followed)."""
+        s_n, y_n = frame.project_many(ta.pos)
+        h_n = -ta.pos[:, 2] - frame.alt_at(s_n)
+        ahead = ta.pos + ta.vel * GAP_VELOCITY_BASE_S
+        s_f, y_f = frame.project_many(ahead)
+        h_f = -ahead[:, 2] - frame.alt_at(s_f)
+        n = len(ta)
+        return TrackField(
+            s_m=s_n, y_m=y_n, h_m=h_n, vs_mps=(s_f - s_n) / GAP_VELOCITY_BASE_S, vy_mps=(y_f - y_n) / GAP_VELOCITY_BASE_S,
+            vh_mps=(h_f - h_n) / GAP_VELOCITY_BASE_S, rh_m=np.full(n, self.volume.horizontal_extent_m),
+            rv_m=np.full(n, self.volume.vertical_extent_m), sphere=self.volume.kind == "sphere",
+        )
+
+    def _gap_candidates(self, frame: RouteFrame, ta: TrackArrays, s0: float, y0: float, h0: float, v: float) -> list[_Cand]:
+        """Candidates from the gap search (:mod:`gap_search`): the shortest lattice path through
+        the predicted free space at each layer (the current height, the route's, the floor and
+        the ceiling) and inflation (the commit margin: a path that also lasts; the plain margin;
+        and, only when those leave no way through, for the best effort: the track uncertainty
+        alone and the bare volume), shortened by line of sight and ended by a rejoin. Empty when
+        disabled (``planner.gap_search_half_width_m`` 0), without tracks, or with no room left."""
+        pc = self.cfg.planner
+        if pc.gap_search_half_width_m <= 0 or len(ta) == 0:
+            return []
+        rs, ext = self.volume.horizontal_extent_m, self.volume.vertical_extent_m
+        s_far = s0 + v * self.encounter_horizon_s
+        if s_far - s0 < 2.0 * GAP_DS_M or frame.length_m - s0 < rs:
+            return []  # no room for a lattice, or at the route's end (as the fixed family: no room to come back)
+        alt0 = float(frame.alt_at(s0))
+        lo_h = self.limits.min_alt_m - alt0 + GAP_ALT_SPARE_M
+        hi_h = self.limits.max_alt_m - alt0 - GAP_ALT_SPARE_M
+        if lo_h > hi_h:
+            return []
+        layers = tuple(sorted({round(min(max(h, lo_h), hi_h), 1) for h in (h0, 0.0, lo_h, hi_h)}))
+        lat = Lattice.build(
+            s0_m=s0, y0_m=y0, h0_m=h0, layers_h_m=layers, s_end_m=s_far, ds_m=GAP_DS_M, dy_m=GAP_DY_M,
+            half_width_m=pc.gap_search_half_width_m, climb_gradient=self.limits.max_climb_mps * CLIMB_SPARE / v,
+            descent_gradient=self.limits.max_descent_mps * CLIMB_SPARE / v,
+        )
+        # grids: the commit margin where the plan must last (H plus the guard, as the check applies
+        # it), the plain margin, the tracks' uncertainty alone, the bare volume
+        t_col = SLACK * (lat.s_m - s0) / v
+        lasting = np.where(t_col <= self.horizon_s + self.commit_guard_s,
+                           np.minimum(self.commit_extra_m + pc.commit_growth_mps * t_col, min(rs, ext)), 0.0)
+        plain = ta.inflate + pc.margin_m
+        inflate = np.stack([plain, plain, ta.inflate, np.zeros(len(ta))])
+        extra = np.stack([lasting, *np.zeros((3, lasting.shape[0]))])
+        blocked = blocked_cells(lat, self._gap_field(frame, ta), s0_m=s0, speed_mps=v, inflate_m=inflate, extra_m=extra,
+                                buffer_m=GAP_BUFFER_M)
+        n_layers = len(layers)
+        free_all = ~blocked.reshape(blocked.shape[0] * n_layers, *blocked.shape[2:])
+        tan_max = math.tan(self._max_intercept_rad)
+        ends: list[tuple[int, int, int]] = []
+        for lo in (0, 2 * n_layers):  # the full margins first; the smaller ones only when they leave no way
+            free = free_all[lo:lo + 2 * n_layers]
+            cost_to, back = forward_costs(free, lat, y0_m=y0, max_step=GAP_MAX_STEP)
+            ends = path_ends(cost_to, lat, route_length_m=frame.length_m, tan_max=tan_max,
+                             rejoin_per_m=1.0 / math.sin(self._max_intercept_rad) - 1.0 / tan_max,
+                             late_penalty_m=NO_REJOIN_PENALTY_RS * rs)
+            if ends:
+                break
+        paths: dict[tuple, tuple[int, NDArray[np.int64]]] = {}
+        for p, c_end, r_end in ends:
+            rows = trace_rows(back[p], c_end, r_end, max_step=GAP_MAX_STEP)
+            paths.setdefault((p % n_layers, rows.tobytes()), (p, rows))  # the same cells in another grid: once
+        out: list[_Cand] = []
+        seen: set[tuple] = set()
+        for p, rows in paths.values():
+            cols = shorten(free[p], lat, rows, y0_m=y0)
+            knots = [(float(lat.s_m[c]), float(lat.y_m[rows[c]]), float(lat.h_m[p % n_layers, c]), None) for c in cols]
+            if all(abs(k[1]) <= 0.5 * GAP_DY_M and abs(k[2]) <= GAP_ALT_SPARE_M for k in knots):
+                continue  # the route itself, within a cell: no manoeuvre to offer
+            cand = self._gap_candidate(knots, s0, y0, h0, v)
+            key = tuple((round(k[0]), round(k[1]), round(k[2])) for k in cand.knots)
+            if key not in seen:
+                seen.add(key)
+                out.append(cand)
+        return out
+
+    def _gap_candidate(self, knots: list, s0: float, y0: float, h0: float, v: float) -> _Cand:  # noqa: ANN001
+        """One gap-search path's knots ``(s, y, h, None)`` as a candidate: a rejoin leg added,
+        costed like the fixed family's (extra path, altitude change, no rejoin inside the
+        window), sided by its first offset."""
+        rs, ext = self.volume.horizontal_extent_m, self.volume.vertical_extent_m
+        cruise = self.limits.cruise_speed_mps
+        s_l, y_l, h_l = knots[-1][:3]
+        s_rej = s_l + self._lead(y_l, h_l, v)
+        if abs(y_l) > OFFSET_EPS_M or abs(h_l) > OFFSET_EPS_M:
+            knots = [*knots, (s_rej, 0.0, 0.0, None)]
+        cost, s, y, h = 0.0, s0, y0, h0
+        for ks, ky, kh, _ in knots:
+            cost += math.hypot(ks - s, ky - y) - (ks - s) + ALT_WEIGHT * abs(kh - h)
+            s, y, h = ks, ky, kh
+        rejoins = s_rej <= s0 + v * self.horizon_s
+        if not rejoins:
+            cost += NO_REJOIN_PENALTY_RS * rs
+        side = next((1 if k[1] > 0 else -1 for k in knots if abs(k[1]) > OFFSET_EPS_M), 0)
+        if side < 0:
+            cost += 1.0  # ties go right (rules of the air)
+        if abs(self._v_force - cruise) > 0.5:
+            knots = [(*knots[0][:3], cruise), *knots[1:]]  # the vehicle holds a speed an earlier plan set
+        return _Cand(tuple(knots), side, self._kind(knots, y0, h0, None, rs, ext), rejoins, cost)
+
     # ---------------------------------------------------------------- evaluation
     def _check(self, own: OwnState, paths: list, ta: TrackArrays):  # noqa: ANN202
         """Check ``paths`` over the encounter horizon; separation statistics within ``H``."""
@@ -558,13 +681,8 @@ class OptimalPlanner:
         pen = self.cfg.planner.side_change_penalty * D
         extra_lat, extra_alt = self._plan_offsets(frame)
         keys = ta.keys[side_idx]
-        stages: list[_Stage] = []
-        total = 0
-        for chains in (False, True):
-            cands = self._candidates(frame, s0, y0, h0, v, s_conf_end, chains, self._v_force, extra_lat, extra_alt)
-            if not cands:
-                continue
-            total += len(cands)
+
+        def stage(cands: list[_Cand]) -> _Stage:
             batch, segs, clr = self._evaluate(own, route, frame, ta, cands)
             first = clr.first_entry_s
             clear = first > H
@@ -585,11 +703,36 @@ class OptimalPlanner:
                 if self.sides:
                     reverses[ck] = self.sides.reversals(keys, lateral[ck], vertical[ck])
             complying = self._complying(own, ta, segs, clear | lasting, crewed)
-            stages.append(_Stage(cands=cands, batch=batch, clr=clr, cost=cost, clear=clear, reverses=reverses,
-                                 lateral=lateral, vertical=vertical, lasting=lasting, segs=segs, resolves=resolves,
-                                 complying=complying))
-            if (resolves & ~reverses).any():
-                break  # a side-keeping candidate that resolves the threats: no chains needed
+            return _Stage(cands=cands, batch=batch, clr=clr, cost=cost, clear=clear, reverses=reverses,
+                          lateral=lateral, vertical=vertical, lasting=lasting, segs=segs, resolves=resolves,
+                          complying=complying)
+
+        stages: list[_Stage] = []
+        total = 0
+
+        def resolved() -> bool:
+            # a side-keeping candidate that resolves the threats: no further stage needed
+            return any((st.resolves & ~st.reverses).any() for st in stages)
+
+        # single offsets; then, when none resolves the threats, the gap search of the predicted
+        # free space; the chains only when the gap search has nothing (disabled, or no way
+        # through at any margin): in a dense field it finds what the chains would, and the
+        # chains' few hundred candidates cost more than it does
+        gap_ran = False
+        for kind in ("single", "gap", "chains"):
+            if stages and resolved() or kind == "chains" and gap_ran:
+                break
+            if kind == "gap":
+                cands = self._gap_candidates(frame, ta, s0, y0, h0, v)
+                if cands:
+                    self.counters["gap_searches"] += 1
+                    gap_ran = True
+            else:
+                cands = self._candidates(frame, s0, y0, h0, v, s_conf_end, kind == "chains", self._v_force, extra_lat, extra_alt)
+            if not cands:
+                continue
+            total += len(cands)
+            stages.append(stage(cands))
         self.last_candidates = total
         if not stages:
             return None
@@ -663,7 +806,7 @@ class OptimalPlanner:
         self._expire_encounters(own, frame, ta)
 
         # the nominal trajectory: back onto the route now, then the route
-        nominal_wps = self._knots_to_wps(frame, self._nominal_knots(s0, y0, h0, v))
+        nominal_wps = self._knots_to_wps(frame, self._nominal_knots(s0, y0, h0, v, frame.length_m))
         paths = [path_vertices(nominal_wps, route, frame.first_route_index_after(s0 + 1.0) if nominal_wps else 0, v)]
         active_wps: tuple[Waypoint, ...] = ()
         self._v_force = v

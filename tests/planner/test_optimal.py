@@ -12,6 +12,7 @@ from companion.core.model import Manoeuvre, ThreatLevel
 from companion.planner import NullPlanner, make_planner
 from companion.planner.clearance import check
 from companion.planner.common import path_vertices, segments_for
+from companion.planner.optimal import OptimalPlanner
 from companion.planner.trajectory import VehicleLimits
 
 CFG = CompanionConfig()
@@ -123,3 +124,14 @@ def test_far_tracks_are_filtered_and_do_not_change_the_plan():
     a = make_planner(CFG).decide(now=0.0, own=own(), tracks=tracks(near), route=north_route())
     b = make_planner(CFG).decide(now=0.0, own=own(), tracks=tracks(np.vstack([near, far])), route=north_route())
     assert [w.east_m for w in a.plan.waypoints] == pytest.approx([w.east_m for w in b.plan.waypoints])
+
+
+def test_past_the_routes_end_the_way_back_to_its_last_waypoint_is_what_gets_checked() -> None:
+    # The vehicle is 300 m past the end of a 2 km route and 800 m to its left (a detour that ran
+    # long); an obstacle sits halfway between it and the last waypoint. "Back onto the route" is
+    # then straight to that waypoint (the autopilot heads for it whatever the angle): the
+    # obstacle is a threat. (Checked along the route's extension instead, it was not.)
+    planner = OptimalPlanner(CompanionConfig())
+    d = planner.decide(now=0.0, own=own(north=2300.0, east=-800.0), tracks=tracks([(2150.0, -400.0, 100.0)]),
+                       route=north_route(2000.0))
+    assert [t.track_id for t in d.threats] == [1]

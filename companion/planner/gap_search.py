@@ -1,0 +1,249 @@
+"""Gap search: a shortest path through the predicted free space, for fields the fixed candidate
+family of :mod:`companion.planner.optimal` cannot thread.
+
+Frame: the route frame ``(s, y, h)`` (along-route distance, lateral offset right positive,
+height above the route's altitude; metres) of :class:`companion.planner.route.RouteFrame`.
+
+**Lattice.** Columns every ``ds_m`` ahead of the ownship (``s0``) up to the encounter horizon or
+the route's end; rows every ``dy_m`` across the route within ``half_width_m``; one grid per
+*layer* (a target height, reached at the climb gradient from the ownship's height ``h0``; the
+planner asks for a few: the current height, the route's, the floor and the ceiling).
+
+**Free space.** A cell is blocked when some track, predicted in a straight line (its velocity in
+the route frame), is inside its inflated volume plus ``buffer_m`` at any time the ownship could
+be at that column: between ``(s - s0) / v`` (straight along the route) and ``SLACK`` times that
+(a detour is longer). Moving tracks are sampled at ``SAMPLES`` times over that window, each
+disc widened by half the distance the track covers between samples, so the blocked set is a
+superset of the swept one. Stationary tracks need one sample. Several grids are built at once,
+each with its own inflation per track and per column: the planner asks for its commit margin
+(a path that also *lasts*), its plain margin, and two smaller ones for the best effort when no
+path clears the full one.
+
+**Path.** Dynamic programming column by column (:func:`forward_costs`): only forward moves, at
+most ``max_step`` rows per column (a crossing angle of at most ``atan(max_step dy / ds)``, 45
+degrees by default), cost = length. The caller picks the end cell (the planner: the cheapest of
+length plus a rejoin allowance at the last column, and the route's own row at its end when the
+route ends inside the lattice) and traces the path back (:func:`trace_rows`); it is then
+shortened by line of sight over the same grid (:func:`shorten`: a segment is kept only if every
+column it crosses is free at both neighbouring rows).
+
+**What it promises.** Nothing by itself: the result is a *proposal*. The planner turns it into
+knots and checks it like any other candidate, in continuous time, on the flyable trajectory
+(turn arcs, rate-limited climbs), so a discretisation error can cost a candidate, never
+separation. Simplifications (stated, not hidden): tracks move straight in the *route frame*
+(exact on a straight leg; approximate near a route's corners), and the ownship's time at a column
+is bracketed, not computed from the path.
+
+Pure: arrays in, arrays out; no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+SLACK = 1.4  # the ownship reaches a column at most this many times later than straight along the route
+SAMPLES = 4  # samples of a moving track's position over a column's time window
+STATIONARY_MPS = 0.05  # slower than this (route-frame speed): one sample suffices
+VERTICAL_BUFFER_M = 5.0  # the layers' heights are where the plan flies, within this
+INF = np.inf
+
+
+@dataclass(frozen=True, kw_only=True)
+class Lattice:
+    """The search grid. ``s_m`` (C,) column stations, ``y_m`` (R,) row offsets (ascending,
+    evenly ``dy_m`` apart, 0 among them), ``h_m`` (L, C) each layer's height at each column."""
+
+    s_m: NDArray[np.float64]
+    y_m: NDArray[np.float64]
+    h_m: NDArray[np.float64]
+    ds_m: float
+    dy_m: float
+
+    @staticmethod
+    def build(*, s0_m: float, y0_m: float, h0_m: float, layers_h_m: tuple[float, ...], s_end_m: float,
+              ds_m: float, dy_m: float, half_width_m: float, climb_gradient: float, descent_gradient: float) -> "Lattice":
+        """Columns from ``s0 + ds`` to ``s_end_m`` (at least one), rows covering ``half_width_m``
+        and the ownship's own offset, layers ramping from ``h0`` to each target height at the
+        given gradients (metres of height per metre along)."""
+        n_cols = max(int((s_end_m - s0_m) // ds_m), 1)
+        s = s0_m + ds_m * np.arange(1, n_cols + 1)
+        w = max(half_width_m, abs(y0_m) + 2.0 * dy_m)
+        n_half = int(np.ceil(w / dy_m))
+        y = dy_m * np.arange(-n_half, n_half + 1, dtype=float)
+        along = s - s0_m
+        h = np.empty((len(layers_h_m), n_cols))
+        for i, target in enumerate(layers_h_m):
+            grad = climb_gradient if target > h0_m else descent_gradient
+            dh = target - h0_m
+            h[i] = target if grad <= 0 else h0_m + np.sign(dh) * np.minimum(along * grad, abs(dh))
+        return Lattice(s_m=s, y_m=y, h_m=h, ds_m=float(ds_m), dy_m=float(dy_m))
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrackField:
+    """Tracks in the route frame, each ``(n,)``: position ``s_m``, ``y_m``, ``h_m`` and velocity
+    ``vs_mps``, ``vy_mps``, ``vh_mps``; ``rh_m`` / ``rv_m`` the horizontal and vertical extents of
+    each one's volume before inflation (metres). ``sphere``: the volume is a spheroid with those
+    semi-axes, else a cylinder."""
+
+    s_m: NDArray[np.float64]
+    y_m: NDArray[np.float64]
+    h_m: NDArray[np.float64]
+    vs_mps: NDArray[np.float64]
+    vy_mps: NDArray[np.float64]
+    vh_mps: NDArray[np.float64]
+    rh_m: NDArray[np.float64]
+    rv_m: NDArray[np.float64]
+    sphere: bool
+
+
+def blocked_cells(lat: Lattice, field: TrackField, *, s0_m: float, speed_mps: float, inflate_m: NDArray[np.float64],
+                  extra_m: NDArray[np.float64], buffer_m: float) -> NDArray[np.bool_]:
+    """``(G, L, C, R)`` bool: cell ``(l, c, r)`` of grid ``g`` is blocked (see the module doc).
+    Grid ``g`` inflates track ``n``'s extents by ``inflate_m[g, n]`` (G, n) plus ``extra_m[g, c]``
+    (G, C) at column ``c`` (metres; the sum >= 0)."""
+    G = extra_m.shape[0]
+    L, C = lat.h_m.shape
+    R = lat.y_m.shape[0]
+    out = np.zeros((G, L, C, R), bool)
+    n = field.s_m.shape[0]
+    if n == 0 or C == 0:
+        return out
+    along = lat.s_m - s0_m
+    t_lo = along / speed_mps
+    t_hi = SLACK * t_lo + lat.ds_m / speed_mps
+    speed_h = np.hypot(field.vs_mps, field.vy_mps)
+    moving = (speed_h > STATIONARY_MPS) | (np.abs(field.vh_mps) > STATIONARY_MPS)
+    counts = np.zeros(G * L * C * (R + 1), np.int64)
+    for group, k in ((~moving, 1), (moving, SAMPLES)):
+        idx = np.flatnonzero(group)
+        if idx.size == 0:
+            continue
+        frac = np.linspace(0.0, 1.0, k) if k > 1 else np.zeros(1)
+        tau = t_lo[:, None] + (t_hi - t_lo)[:, None] * frac[None, :]  # (C, k)
+        # half the distance between samples widens each disc (the swept set is covered)
+        sweep = (speed_h[idx][None, :] * ((t_hi - t_lo) / max(k - 1, 1))[:, None] * 0.5) if k > 1 else np.zeros((C, idx.size))
+        vsweep = (np.abs(field.vh_mps[idx])[None, :] * ((t_hi - t_lo) / max(k - 1, 1))[:, None] * 0.5) if k > 1 else sweep
+        S = field.s_m[idx][None, None, :] + field.vs_mps[idx][None, None, :] * tau[:, :, None]  # (C, k, m)
+        Y = field.y_m[idx][None, None, :] + field.vy_mps[idx][None, None, :] * tau[:, :, None]
+        Hn = field.h_m[idx][None, None, :] + field.vh_mps[idx][None, None, :] * tau[:, :, None]
+        d_s = S - lat.s_m[:, None, None]  # (C, k, m)
+        dv = Hn[None, None] - lat.h_m[None, :, :, None, None]  # (1, L, C, k, m)
+        ex = extra_m[:, None, :, None, None] + inflate_m[:, idx][:, None, None, None, :]  # (G, 1, C, 1, m)
+        rh = field.rh_m[idx][None, None, None, None, :] + ex + buffer_m + sweep[None, None, :, None, :]
+        rv = field.rv_m[idx][None, None, None, None, :] + ex + VERTICAL_BUFFER_M + vsweep[None, None, :, None, :]
+        if field.sphere:
+            q = 1.0 - (dv / rv) ** 2
+            r2 = np.where(q > 0.0, rh * rh * q, -1.0)
+        else:
+            r2 = np.where(np.abs(dv) < rv, rh * rh, -1.0)
+        w2 = r2 - d_s[None, None] ** 2  # (G, L, C, k, m): half-chord squared across the column
+        g_i, l_i, c_i, k_i, m_i = np.nonzero(w2 > 0.0)
+        if g_i.size == 0:
+            continue
+        w = np.sqrt(w2[g_i, l_i, c_i, k_i, m_i])
+        yc = Y[c_i, k_i, m_i]
+        lo = np.clip(np.ceil((yc - w - lat.y_m[0]) / lat.dy_m), 0, R).astype(np.int64)
+        hi = np.clip(np.floor((yc + w - lat.y_m[0]) / lat.dy_m) + 1, 0, R).astype(np.int64)
+        keep = hi > lo
+        base = ((g_i * L + l_i) * C + c_i) * (R + 1)
+        counts += np.bincount((base + lo)[keep], minlength=counts.size)
+        counts -= np.bincount((base + hi)[keep], minlength=counts.size)
+    cum = np.cumsum(counts.reshape(G, L, C, R + 1), axis=-1)[..., :R]
+    return cum > 0
+
+
+def forward_costs(free: NDArray[np.bool_], lat: Lattice, *, y0_m: float, max_step: int) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+    """Dynamic programming over each grid of ``free`` ``(P, C, R)``: ``cost`` (P, C, R), the
+    length (metres) of the shortest forward cell path from the ownship at ``(s0, y0_m)`` (one
+    column before the first) to each cell (inf: unreachable), and ``back`` (P, C, R), the step
+    index (into ``-max_step .. max_step``) it arrived by."""
+    P, C, R = free.shape
+    ds, dy = lat.ds_m, lat.dy_m
+    steps = np.arange(-max_step, max_step + 1)
+    step_len = np.hypot(ds, steps * dy)  # (S,)
+    out = np.full((P, C, R), INF)
+    back = np.zeros((P, C, R), np.int8)
+    cost = np.where(np.abs(lat.y_m - y0_m)[None, :] <= max_step * dy + 1e-9,
+                    np.hypot(ds, lat.y_m - y0_m)[None, :], INF)
+    out[:, 0] = np.where(free[:, 0], cost, INF)
+    pad = np.full((P, R + 2 * max_step), INF)
+    for c in range(1, C):
+        pad[:, max_step:max_step + R] = out[:, c - 1]
+        # option j arrives at row r from row r - steps[j]
+        opts = np.stack([pad[:, max_step - s:max_step - s + R] + step_len[j] for j, s in enumerate(steps)], axis=0)
+        j_best = np.argmin(opts, axis=0)  # (P, R)
+        best = np.take_along_axis(opts, j_best[None], axis=0)[0]
+        out[:, c] = np.where(free[:, c], best, INF)
+        back[:, c] = j_best
+    return out, back
+
+
+def trace_rows(back: NDArray[np.int8], c_end: int, r_end: int, *, max_step: int) -> NDArray[np.int64]:
+    """The row of each column ``0 .. c_end`` on the path :func:`forward_costs` found to cell
+    ``(c_end, r_end)`` of one grid (``back`` (C, R))."""
+    rows = np.empty(c_end + 1, np.int64)
+    r = int(r_end)
+    for c in range(c_end, -1, -1):
+        rows[c] = r
+        r -= int(back[c, r]) - max_step
+    return rows
+
+
+def path_ends(cost_to: NDArray[np.float64], lat: Lattice, *, route_length_m: float, rejoin_per_m: float,
+              late_penalty_m: float, tan_max: float) -> list[tuple[int, int, int]]:
+    """Where each grid's path should end, as ``(grid, column, row)`` (grids with no way through
+    left out), from :func:`forward_costs`' ``cost_to`` (P, C, R). When the route ends inside the
+    lattice: on the route (row ``y = 0``) at its end. Otherwise, or when that cell is out of
+    reach (better to fly past the end and come back than to hit something): the cheapest cell
+    of the last column, counting the rejoin it still needs (``rejoin_per_m`` metres per metre of
+    offset, plus ``late_penalty_m`` when the rejoin, at ``tan_max`` lateral per metre along,
+    cannot be done before the route ends)."""
+    P, C, _ = cost_to.shape
+    y_abs = np.abs(lat.y_m)
+    c_route_end = int(np.searchsorted(lat.s_m, route_length_m - 0.5 * lat.ds_m))
+    r0 = int(np.argmin(y_abs))
+    ends = []
+    if c_route_end < C - 1:
+        ends = [(p, c_route_end, r0) for p in range(P) if np.isfinite(cost_to[p, c_route_end, r0])]
+    if not ends:
+        late = lat.s_m[-1] + y_abs / tan_max > route_length_m
+        end_cost = cost_to[:, -1] + rejoin_per_m * y_abs + np.where(late, late_penalty_m, 0.0)
+        ends = [(p, C - 1, int(np.argmin(end_cost[p]))) for p in range(P) if np.isfinite(end_cost[p].min())]
+    return ends
+
+
+def shorten(free: NDArray[np.bool_], lat: Lattice, rows: NDArray[np.int64], *, y0_m: float) -> list[int]:
+    """Line-of-sight shortening of one cell path ``rows`` (columns ``0 .. C-1`` of it) through
+    ``free`` (>= C, R): the columns kept as vertices (ascending; the last always). A straight
+    segment between two kept vertices crosses only columns that are free at both rows either
+    side of it."""
+    C = rows.shape[0]
+    R = free.shape[1]
+    ys = np.concatenate(([y0_m], lat.y_m[rows]))  # vertex 0 is the ownship (column -1)
+    ss = np.concatenate(([lat.s_m[0] - lat.ds_m], lat.s_m))
+    kept: list[int] = []
+    a = 0
+    while a < C:
+        # the farthest j whose straight segment from vertex a stays free
+        js = np.arange(a + 1, C + 1)  # vertex indices (vertex v is column v - 1)
+        cols = np.arange(a + 1, C + 1)  # vertex indices of the columns crossed
+        frac = (ss[cols][None, :] - ss[a]) / (ss[js][:, None] - ss[a])  # (J, V)
+        yi = ys[a] + frac * (ys[js][:, None] - ys[a])
+        fi = (yi - lat.y_m[0]) / lat.dy_m
+        r_lo = np.clip(np.floor(fi), 0, R - 1).astype(np.int64)
+        r_hi = np.clip(np.ceil(fi), 0, R - 1).astype(np.int64)
+        c_idx = np.broadcast_to(cols - 1, fi.shape)
+        ok = free[c_idx, r_lo] & free[c_idx, r_hi] & (fi >= 0) & (fi <= R - 1)
+        ok |= frac > 1.0 + 1e-9  # columns past j do not count
+        good = ok.all(axis=1)
+        j = int(js[np.flatnonzero(good)].max()) if good.any() else a + 1
+        kept.append(j - 1)
+        a = j
+    return kept
+
+
+__all__ = ["Lattice", "TrackField", "blocked_cells", "forward_costs", "path_ends", "shorten", "trace_rows"]
