@@ -3,10 +3,12 @@ the harness's answers (applied, failed), with no sockets and scripted times."""
 
 from __future__ import annotations
 
+import dataclasses
+
 from companion.core.avoidance import AvoidanceCore
 from companion.config import CompanionConfig
 from companion.core.geo import GeoOrigin, local_to_geodetic
-from companion.core.model import MissionItem, OwnState, TrafficReport
+from companion.core.model import MAV_CMD_NAV_TAKEOFF, MissionItem, OwnState, TrafficReport
 
 HOME = GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0)
 
@@ -162,3 +164,16 @@ def test_away_from_the_start_point_current_1_is_still_the_next_waypoint() -> Non
     own = OwnState(t_s=t, north_m=-500.0, east_m=0.0, alt_m=100.0, v_north_mps=20.0, v_east_mps=0.0)
     r = c.cycle(t, own, vehicle_current_seq=1)
     assert r.change is not None and r.change.spliced.operator_current_seq == 1
+
+
+def test_a_takeoff_start_item_or_a_vehicle_below_its_start_point_keeps_item_1() -> None:
+    # on the ground under the start point (100 m below it): not reached, must not be skipped
+    c, t = _near_threat_core()
+    own = OwnState(t_s=t, north_m=0.0, east_m=0.0, alt_m=0.0, v_north_mps=0.0, v_east_mps=0.0)
+    assert c._past_start_point(1, own) == 1
+    # a takeoff item at the vehicle's position: never skipped
+    items = operator_mission()
+    items[1] = dataclasses.replace(items[1], command=MAV_CMD_NAV_TAKEOFF)
+    c.set_operator_mission(items)
+    at = OwnState(t_s=t, north_m=0.0, east_m=0.0, alt_m=100.0, v_north_mps=20.0, v_east_mps=0.0)
+    assert c._past_start_point(1, at) == 1

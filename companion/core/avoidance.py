@@ -25,7 +25,7 @@ from companion.config import CompanionConfig
 from companion.core.events import ClearEvent, ErrorEvent, Event, ManoeuvreEvent, RestoreEvent, ThreatEvent, UploadEvent
 from companion.core.geo import GeoOrigin
 from companion.core.splice import SplicedMission, mission_waypoints, restore_mission, route_context, splice_avoidance
-from companion.core.model import MissionItem, OwnState, ThreatLevel, TrafficReport, Waypoint
+from companion.core.model import MAV_CMD_NAV_WAYPOINT, MissionItem, OwnState, ThreatLevel, TrafficReport, Waypoint
 from companion.planner import Decision, Planner, make_planner
 from companion.core.tracking import Tracker, TrackSet
 
@@ -131,19 +131,22 @@ class AvoidanceCore:
         return cur if cur < len(self.operator_items) else None
 
     def _past_start_point(self, op_cur: int, own: OwnState) -> int:
-        """``op_cur``, or the next waypoint's seq when ``op_cur`` is the mission's first waypoint
-        and the vehicle is already at it (horizontally within the acceptance radius), with more
-        to fly. An autopilot that starts AUTO on its own start point sequences past it on its
-        first step; a decision made before that must not take it for the next waypoint: the
-        route would begin behind the vehicle (as seen from anywhere along the detour), and every
-        re-plan of an avoidance spliced there would steer back to the start."""
+        """``op_cur``, or the next waypoint's seq when ``op_cur`` is the mission's first waypoint,
+        a plain ``NAV_WAYPOINT``, and the vehicle is already at it (within the acceptance radius
+        horizontally and vertically), with more to fly. An autopilot that starts AUTO on its own
+        start point sequences past it on its first step; a decision made before that must not
+        take it for the next waypoint: the route would begin behind the vehicle (as seen from
+        anywhere along the detour), and every re-plan of an avoidance spliced there would steer
+        back to the start. A takeoff item, or a vehicle still on the ground below its first
+        waypoint, keeps the item (it is not yet reached, and must not be skipped)."""
         if self.active is not None or self.operator_items is None:
             return op_cur
         wps = mission_waypoints(self.operator_items, self.home, flavour=self.flavour)  # type: ignore[arg-type]
-        if len(wps) < 2 or wps[0][0] != op_cur:
+        if len(wps) < 2 or wps[0][0] != op_cur or self.operator_items[op_cur].command != MAV_CMD_NAV_WAYPOINT:
             return op_cur
         first = wps[0][1]
-        if math.hypot(first.north_m - own.north_m, first.east_m - own.east_m) > self.cfg.vehicle.acceptance_radius_m:
+        r = self.cfg.vehicle.acceptance_radius_m
+        if math.hypot(first.north_m - own.north_m, first.east_m - own.east_m) > r or abs(first.alt_m - own.alt_m) > r:
             return op_cur
         return wps[1][0]
 
