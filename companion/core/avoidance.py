@@ -24,7 +24,9 @@ from typing import Any, Literal
 from companion.config import CompanionConfig
 from companion.core.events import ClearEvent, ErrorEvent, Event, ManoeuvreEvent, RestoreEvent, ThreatEvent, UploadEvent
 from companion.core.geo import GeoOrigin
-from companion.core.splice import SplicedMission, mission_waypoints, restore_mission, route_context, splice_avoidance
+from companion.core.splice import (
+    SplicedMission, item_to_waypoint, mission_waypoints, restore_mission, route_context, splice_avoidance,
+)
 from companion.core.model import MAV_CMD_NAV_WAYPOINT, MissionItem, OwnState, ThreatLevel, TrafficReport, Waypoint
 from companion.planner import Decision, Planner, make_planner
 from companion.core.tracking import Tracker, TrackSet
@@ -141,12 +143,18 @@ class AvoidanceCore:
         waypoint, keeps the item (it is not yet reached, and must not be skipped)."""
         if self.active is not None or self.operator_items is None:
             return op_cur
-        wps = mission_waypoints(self.operator_items, self.home, flavour=self.flavour)  # type: ignore[arg-type]
-        if len(wps) < 2 or wps[0][0] != op_cur or self.operator_items[op_cur].command != MAV_CMD_NAV_WAYPOINT:
+        item = self.operator_items[op_cur]
+        if item.command != MAV_CMD_NAV_WAYPOINT:
             return op_cur
-        first = wps[0][1]
+        # the vehicle at the current item first (one conversion): the whole mission is converted
+        # only in the rare cycle where that holds, not in every cycle
+        first = item_to_waypoint(item, self.home)
         r = self.cfg.vehicle.acceptance_radius_m
-        if math.hypot(first.north_m - own.north_m, first.east_m - own.east_m) > r or abs(first.alt_m - own.alt_m) > r:
+        if first is None or math.hypot(first.north_m - own.north_m, first.east_m - own.east_m) > r \
+                or abs(first.alt_m - own.alt_m) > r:
+            return op_cur
+        wps = mission_waypoints(self.operator_items, self.home, flavour=self.flavour)  # type: ignore[arg-type]
+        if len(wps) < 2 or wps[0][0] != op_cur:
             return op_cur
         return wps[1][0]
 

@@ -20,8 +20,8 @@ each with its own inflation per track and per column: the planner asks for its c
 path clears the full one.
 
 **Path.** Dynamic programming column by column (:func:`forward_costs`): only forward moves, at
-most ``max_step`` rows per column (a crossing angle of at most ``atan(max_step dy / ds)``, 45
-degrees by default), cost = length. The caller picks the end cell (the planner: the cheapest of
+most ``max_step`` rows per column (a crossing angle of at most ``atan(max_step dy / ds)``: 56
+degrees with the planner's 3 rows of 25 m per 50 m column), cost = length. The caller picks the end cell (the planner: the cheapest of
 length plus a rejoin allowance at the last column, and the route's own row at its end when the
 route ends inside the lattice) and traces the path back (:func:`trace_rows`); it is then
 shortened by line of sight over the same grid (:func:`shorten`: a segment is kept only if every
@@ -229,8 +229,9 @@ def shorten(free: NDArray[np.bool_], lat: Lattice, rows: NDArray[np.int64], *, y
     a = 0
     while a < C:
         # the farthest j whose straight segment from vertex a stays free
-        js = np.arange(a + 1, C + 1)  # vertex indices (vertex v is column v - 1)
-        cols = np.arange(a + 1, C + 1)  # vertex indices of the columns crossed
+        # candidate end vertices js, and the vertices of the columns crossed: the same indices
+        # (vertex v is column v - 1)
+        js = cols = np.arange(a + 1, C + 1)
         frac = (ss[cols][None, :] - ss[a]) / (ss[js][:, None] - ss[a])  # (J, V)
         yi = ys[a] + frac * (ys[js][:, None] - ys[a])
         fi = (yi - lat.y_m[0]) / lat.dy_m

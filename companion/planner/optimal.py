@@ -708,31 +708,27 @@ class OptimalPlanner:
                           complying=complying)
 
         stages: list[_Stage] = []
-        total = 0
 
         def resolved() -> bool:
             # a side-keeping candidate that resolves the threats: no further stage needed
             return any((st.resolves & ~st.reverses).any() for st in stages)
 
+        def add(cands: list[_Cand]) -> bool:
+            if cands:
+                stages.append(stage(cands))
+            return bool(cands)
+
         # single offsets; then, when none resolves the threats, the gap search of the predicted
         # free space; the chains only when the gap search has nothing (disabled, or no way
         # through at any margin): in a dense field it finds what the chains would, and the
         # chains' few hundred candidates cost more than it does
-        gap_ran = False
-        for kind in ("single", "gap", "chains"):
-            if stages and resolved() or kind == "chains" and gap_ran:
-                break
-            if kind == "gap":
-                cands = self._gap_candidates(frame, ta, s0, y0, h0, v)
-                if cands:
-                    self.counters["gap_searches"] += 1
-                    gap_ran = True
+        add(self._candidates(frame, s0, y0, h0, v, s_conf_end, False, self._v_force, extra_lat, extra_alt))
+        if not resolved():
+            if add(self._gap_candidates(frame, ta, s0, y0, h0, v)):
+                self.counters["gap_searches"] += 1
             else:
-                cands = self._candidates(frame, s0, y0, h0, v, s_conf_end, kind == "chains", self._v_force, extra_lat, extra_alt)
-            if not cands:
-                continue
-            total += len(cands)
-            stages.append(stage(cands))
+                add(self._candidates(frame, s0, y0, h0, v, s_conf_end, True, self._v_force, extra_lat, extra_alt))
+        total = sum(len(st.cands) for st in stages)
         self.last_candidates = total
         if not stages:
             return None
