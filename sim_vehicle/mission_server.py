@@ -53,7 +53,9 @@ PX4 flavour:
   in a legacy ``MISSION_ITEM``, is refused (UNSUPPORTED / UNSUPPORTED_FRAME).
 - another peer's ``MISSION_COUNT`` during an upload gets ``MAV_MISSION_ERROR``, its
   ``MISSION_CLEAR_ALL`` no answer; downloads are served meanwhile.
-- a duplicate item (a resend that crossed the next request) is ignored.
+- a duplicate item (a resend that crossed the next request) is ignored; after the upload, a
+  resend of its last item (the uploader lost the final ACK) is acked ``MAV_MISSION_ACCEPTED``
+  again. ArduPilot answers that resend, like any item outside an upload, ``MAV_MISSION_ERROR``.
 - ``MISSION_WRITE_PARTIAL_LIST`` is ignored; a download request beyond the list is not answered.
 - ``MISSION_CURRENT.total`` is 65535 when there is no mission.
 
@@ -146,6 +148,9 @@ class MissionServer:
         self.retry_s, self.timeout_s = TIMINGS[sim.flavour]
         self.__upload: _Upload | None = None
         self._int_peers: set[Peer] = set()  # PX4: peers whose last item was a MISSION_ITEM_INT
+        # PX4's _transfer_seq outside a transfer: one past the last item it received or sent.
+        # A late resend of that item (the uploader lost the final ACK) is acked ACCEPTED again.
+        self._px4_transfer_seq = 0
 
     @property
     def _upload(self) -> _Upload | None:
@@ -285,6 +290,7 @@ class MissionServer:
             return replies
         up = _Upload(peer=peer, count=count, last_progress_s=now)
         self._upload = up
+        self._px4_transfer_seq = 0
         if self.ardupilot:
             self.sim.begin_upload(count)
         return [self._request(up, now)]
@@ -327,6 +333,9 @@ class MissionServer:
         if up is None:
             if item.current == 2:
                 return self._guided_item(item, peer)
+            if not self.ardupilot and item.seq + 1 == self._px4_transfer_seq:
+                return [self._ack(peer, ms.MAV_MISSION_ACCEPTED, item.mission_type)]
+            # ArduPilot: any item outside an upload, its late last item included
             return [self._ack(peer, ms.MAV_MISSION_ERROR, item.mission_type)]
         if self.ardupilot:
             # MissionItemProtocol::handle_mission_item: the sequence check comes first
@@ -358,6 +367,7 @@ class MissionServer:
                 item = dataclasses.replace(item, frame=ms.INT_FRAME[item.frame])
             up.buffer.append(item)
         up.expected += 1
+        self._px4_transfer_seq = up.expected
         if up.expected < up.count:
             return replies + [self._request(up, now)]
         self._upload = None
@@ -397,4 +407,5 @@ class MissionServer:
             current = item.command == self.sim.current_seq
         else:
             current = seq == self.sim.current_seq
+        self._px4_transfer_seq = seq + 1
         return [item_message(item, peer, legacy=legacy, current=current)]

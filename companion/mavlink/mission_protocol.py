@@ -512,7 +512,11 @@ class UploadTransfer(Transfer):
     INVALID_SEQUENCE (and cancels on the vehicle). An ACK ``MAV_MISSION_INVALID_SEQUENCE`` is
     *not* final: ArduPilot sends it for a duplicate item and keeps the transfer open. ACK
     accepted before every item was requested is a protocol error. ``all_items_sent`` tells a
-    caller that a failure happened only at the final ack."""
+    caller that a failure happened only at the final ack, and ``final_ack_unknown`` that the
+    vehicle may well hold the whole upload: the final ACK never came, or the only answer to a
+    resend of the last item was ``MAV_MISSION_ERROR``, which is what ArduPilot answers to an item
+    once its upload has finished (checked against ArduPilot 4.7 SITL; PX4 acks such a resend
+    ``MAV_MISSION_ACCEPTED`` again). Only a download can tell."""
 
     def __init__(self, items: Sequence[MissionItem], peer: Peer, timing: Timing = Timing(),
                  mission_type: int = 0, *, span: tuple[int, int] | None = None) -> None:
@@ -528,11 +532,19 @@ class UploadTransfer(Transfer):
         self._duplicates = 0
         self._progress_deadline = 0.0
         self._soft_ack: int | None = None  # last non-final error ack (INVALID_SEQUENCE)
+        self._last_item_sends = 0  # copies of the last item sent (first send and resends)
+        self._late_error = False  # MAV_MISSION_ERROR in answer to a resent last item
         self._legacy: set[int] = set()  # never filled: kept for callers reading it
 
     @property
     def all_items_sent(self) -> bool:
         return self._next > self._last
+
+    @property
+    def final_ack_unknown(self) -> bool:
+        err = self.error
+        return (err is not None and self.all_items_sent
+                and (err.reason is MissionErrorReason.TIMEOUT or self._late_error))
 
     def _what(self) -> str:
         return "upload" if self.span is None else f"partial write of items {self._first}..{self._last}"
@@ -587,6 +599,8 @@ class UploadTransfer(Transfer):
         self._arm(now, reset_retries=True)
         out = self._item_msg(seq)
         self._last_sent = out
+        if seq == self._last:
+            self._last_item_sends += 1
         return [out]
 
     def _on_ack(self, msg: MissionAck, now: float) -> list[Message]:
@@ -604,6 +618,15 @@ class UploadTransfer(Transfer):
             # ArduPilot's answer to a duplicate item; its transfer is still running.
             self._soft_ack = code
             self.log.append("ack INVALID_SEQUENCE (duplicate item), continuing")
+            return []
+        if code == wire.MAV_MISSION_ERROR and self.all_items_sent and self._last_item_sends > 1:
+            # ArduPilot's answer to an item after its upload finished: the ACK of that finish
+            # may have been lost, and the resend that crossed it is what got refused.
+            self._late_error = True
+            self._fail(MissionError(reason_for_ack(code), ack_code=code,
+                                    detail=f"vehicle answered a resend of the last item of the {self._what()} with "
+                                    "MAV_MISSION_ERROR (what ArduPilot answers once the upload has finished: "
+                                    "the final MISSION_ACK may have been lost)"))
             return []
         self._fail(MissionError(reason_for_ack(code), ack_code=code,
                                 detail=f"vehicle rejected the {self._what()} after {self._next - self._first} of "
@@ -632,7 +655,13 @@ class UploadTransfer(Transfer):
             return self._retry_or_fail(now, lambda: [self._count_msg()], what, reason, code)
         assert self._last_sent is not None
         last = self._last_sent
-        return self._retry_or_fail(now, lambda: [last], what, reason, code)
+
+        def resend() -> list[Message]:
+            if self.all_items_sent:
+                self._last_item_sends += 1
+            return [last]
+
+        return self._retry_or_fail(now, resend, what, reason, code)
 
     TRANSITIONS = {
         (State.COUNT_SENT, MissionRequestInt): _on_request,
@@ -1035,8 +1064,8 @@ class WriteSteps(_Sequenced):
             return []
         err = sub.error
         if err is not None:
-            if err.reason is MissionErrorReason.TIMEOUT and sub.all_items_sent:
-                self.notes.append(f"no final MISSION_ACK for the {sub._what()}; the download decides")
+            if sub.final_ack_unknown:
+                self.notes.append(f"no final MISSION_ACK for the {sub._what()} ({err.detail}); the download decides")
             else:
                 self.refused_at_start = sub.state is State.FAILED and sub._next == sub._first
                 self._fail(err)
@@ -1263,11 +1292,10 @@ class UploadAndVerify(_Sequenced):
         if op in ("write", "truncate"):
             if isinstance(sub, WriteSteps):
                 self._notes += sub.notes
-            lost_final_ack = (err is not None and err.reason is MissionErrorReason.TIMEOUT
-                              and isinstance(sub, UploadTransfer) and sub.all_items_sent)
+            lost_final_ack = isinstance(sub, UploadTransfer) and sub.final_ack_unknown
             if err is None or lost_final_ack:
                 if lost_final_ack:
-                    self._notes.append("final MISSION_ACK not received; deciding by download")
+                    self._notes.append(f"final MISSION_ACK not received ({err}); deciding by download")
                 self._vehicle = None  # written, not yet verified
                 return self._next_op(now)
             if (isinstance(sub, WriteSteps) and sub.refused_at_start

@@ -1,8 +1,8 @@
 """One wire-level mission-protocol script, run unchanged against the bundled sim and a real SITL.
 
 The client is plain pymavlink over UDP sockets bound to port 0 on loopback (no companion code).
-:func:`run_script` performs a fixed sequence of exchanges (clear, upload, download, set-current,
-unsupported command, concurrent uploader, partial write, legacy item reply, out-of-range request)
+:func:`run_script` performs a fixed sequence of exchanges (clear, upload, download, a late resend of
+the last item, set-current, unsupported command, concurrent uploader, partial write, legacy item reply, out-of-range request)
 and returns *normalised* answers: message types, seqs, ack codes, frames, coordinates in 1e-7 deg,
 altitudes to the cm, current index, MISSION_CURRENT.total and the STATUSTEXT texts that matter.
 The differential test requires the same answers from the sim and from the real autopilot, so
@@ -384,6 +384,7 @@ def run_script(ctx: Ctx) -> dict[str, Any]:
     r["upload"] = upload(ctx, one)
     r["upload"]["download"] = download(ctx)
     r["upload"]["mission_current"] = mission_current(ctx)
+    r["late_last_item"] = late_last_item(ctx, one)
 
     # DO_SET_MISSION_CURRENT on a DO item (ArduPilot moves on to the next nav item), out of
     # range; then the MISSION_SET_CURRENT message on a waypoint.
@@ -437,6 +438,18 @@ def run_script(ctx: Ctx) -> dict[str, Any]:
 
     r["final_clear"] = {"ack": clear(ctx), "mission_current": mission_current(ctx)}
     return r
+
+
+def late_last_item(ctx: Ctx, items: list[Item]) -> dict[str, Any]:
+    """The uploader resends the last item after the vehicle has finished the upload: what a
+    client does when the final MISSION_ACK was lost on the way back. Records the vehicle's answer
+    and whether the mission is still the one uploaded."""
+    a, ts = ctx.a, ctx.ts
+    a.drain()
+    seq = len(items) - 1
+    a.send(item_int(a, ts, seq, items[seq]))
+    m = a.recv("MISSION_ACK", 1.0)
+    return {"ack": None if m is None else int(m.type), "download": download(ctx)}
 
 
 def concurrent(ctx: Ctx, items: list[Item]) -> dict[str, Any]:

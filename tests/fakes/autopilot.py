@@ -212,7 +212,12 @@ class FakeAutopilot:
         if t in (MissionItemInt, MissionItemLegacy):
             self.peer_ids = sender if self.peer_ids is None else self.peer_ids
             if not self.receiving:
-                return []
+                # As the real autopilots answer (tests/differential, late_last_item): PX4 acks a
+                # resend of the last item it received again; ArduPilot refuses any item outside
+                # an upload, that resend included.
+                if self.flavour != "ardupilot" and self.uploads_completed and msg.item.seq + 1 == self.request_i:
+                    return [self._ack(codec.MAV_MISSION_ACCEPTED)]
+                return [self._ack(codec.MAV_MISSION_ERROR)]
             if t is MissionItemInt:
                 self._seen_item_int = True
             else:

@@ -23,7 +23,12 @@ from companion.core.model import MissionItem
 from companion.runtime.vehicle_link import VehicleLink, run_transfer
 from tests.fakes.link import LossyRelay, SimProcess
 
-FAST = Timing(step_timeout_s=0.4, max_retries=5)
+# Short steps keep the tests quick; ten resends keep the budget per item (4.4 s) several times
+# ArduPilot's 1 s re-request, as the defaults (1.5 s x 6) are. With five, 30 % loss each way
+# exhausted an item's budget often enough that a failed upload *and* both restore attempts ran
+# out of retries in 12 of 1,000 seeded runs against tests/fakes/autopilot; with ten, in none of
+# 4,000 (71 of them restored the previous mission, the rest completed).
+FAST = Timing(step_timeout_s=0.4, max_retries=10)
 
 
 @pytest.fixture(scope="module")

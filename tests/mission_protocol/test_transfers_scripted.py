@@ -108,6 +108,42 @@ def test_lost_item_is_resent_on_the_vehicles_re_request():
     assert up.result.duplicates == 1
 
 
+def test_an_error_answering_a_resent_last_item_leaves_the_outcome_to_a_download():
+    # ArduPilot finished the upload, its ACCEPTED was lost, and our resend of the last item got
+    # the MAV_MISSION_ERROR it answers to any item outside an upload (tests/differential).
+    items, up = upload3()
+    up.start(0.0)
+    for seq in range(3):
+        up.receive(req(seq), 0.1 * (seq + 1))
+    resent = only(up.poll(0.3 + 1.5))
+    assert resent.item == items[2]
+    assert up.receive(ack(codec.MAV_MISSION_ERROR), 1.9) == []
+    assert up.error.reason is R.VEHICLE_ERROR and up.error.ack_code == codec.MAV_MISSION_ERROR
+    assert up.final_ack_unknown and "final MISSION_ACK may have been lost" in up.error.detail
+
+
+def test_an_error_answering_the_first_send_of_the_last_item_is_a_refusal():
+    items, up = upload3()
+    up.start(0.0)
+    for seq in range(3):
+        up.receive(req(seq), 0.1 * (seq + 1))
+    up.receive(ack(codec.MAV_MISSION_ERROR), 0.4)
+    assert up.error.reason is R.VEHICLE_ERROR and not up.final_ack_unknown
+    assert "rejected the upload after 3 of 3 items" in up.error.detail
+
+
+def test_no_final_ack_at_all_leaves_the_outcome_to_a_download():
+    items, up = upload3()
+    up.start(0.0)
+    for seq in range(3):
+        up.receive(req(seq), 0.1 * (seq + 1))
+    t = 0.3
+    while not up.done:
+        t += 1.5
+        up.poll(t)
+    assert up.error.reason is R.TIMEOUT and up.final_ack_unknown
+
+
 def test_duplicate_request_is_answered_twice_and_the_upload_still_completes():
     items, up = upload3()
     up.start(0.0)

@@ -99,10 +99,15 @@ def test_nack_mid_upload_restores_previous_mission_on_non_atomic_vehicle():
     assert "upload" in err.detail
 
 
-def test_lost_final_ack_is_decided_by_the_verification_download():
-    old = ardupilot_mission(2)
-    v = FakeAutopilot(mission=list(old))
-    new = ardupilot_mission(3, lat0=47.6)
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_lost_final_ack_is_decided_by_the_verification_download(flavour):
+    # Our resend of the last item gets MAV_MISSION_ERROR from ArduPilot (its upload has
+    # finished) and ACCEPTED again from PX4: neither may count as a refused upload.
+    if flavour == "ardupilot":
+        old, new, p = ardupilot_mission(2), ardupilot_mission(3, lat0=47.6), peer()
+    else:
+        old, new, p = waypoints(2, start_seq=0), waypoints(3, start_seq=0, lat0=47.6), peer(Flavour.PX4)
+    v = FakeAutopilot(flavour=flavour, mission=list(old))
     drop_acks = {"n": 0}
 
     def lose_accept(msg):
@@ -111,10 +116,12 @@ def test_lost_final_ack_is_decided_by_the_verification_download():
             return True
         return False
 
-    t = UploadAndVerify(new, peer(), TIMING, last_known_good=old)
+    t = UploadAndVerify(new, p, TIMING, last_known_good=old)
     Pump(v, drop_down=lose_accept).run(t)
-    assert t.error is None and same(new, v.mission)
-    assert any("final MISSION_ACK" in n for n in t.result.notes)
+    assert t.error is None and same(new, v.mission, Flavour.ARDUPILOT if flavour == "ardupilot" else Flavour.PX4)
+    assert v.uploads_completed == 1  # decided without a second upload or a restore
+    if flavour == "ardupilot":
+        assert any("final MISSION_ACK" in n for n in t.result.notes)
 
 
 def test_px4_flavour_flags_current_on_intended_item_and_has_no_home():
