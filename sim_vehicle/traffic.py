@@ -142,6 +142,32 @@ class TrafficModel:
             pos[i] = self._state_piecewise(i, t_s)[0]
         return pos
 
+    def positions_over(self, times_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(K, n, 3)`` NED positions of every target at each of the ``(K,)`` times: the motion of
+        :meth:`positions_all`, evaluated for many times at once (absent targets extrapolated).
+        The same formulas on arrays, so the figures agree with it to rounding."""
+        t = np.asarray(times_s, dtype=np.float64)
+        pos = self._p0[None, :, :] + self._v[None, :, :] * (t[:, None] - self._appear[None, :])[:, :, None]
+        for i, pieces in self._pieces.items():
+            starts = np.array([p[0] for p in pieces])
+            # the piece in force: the last one started at or before t (the first before any)
+            which = np.maximum(np.searchsorted(starts, t, side="right") - 1, 0)
+            for j, (t0, p0, (vn, ve), rate, vd) in enumerate(pieces):
+                sel = which == j
+                if not sel.any():
+                    continue
+                dt = t[sel] - t0
+                if rate == 0.0:
+                    dn, de = vn * dt, ve * dt
+                else:
+                    c, s = np.cos(rate * dt), np.sin(rate * dt)
+                    dn = (vn * s - ve * (1.0 - c)) / rate
+                    de = (ve * s + vn * (1.0 - c)) / rate
+                pos[sel, i, 0] = p0[0] + dn
+                pos[sel, i, 1] = p0[1] + de
+                pos[sel, i, 2] = p0[2] + vd * dt
+        return pos
+
     def truth(self, t_s: float) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
         """True state of the targets present at ``t_s``: ids ``(m,)``, positions ``(m, 3)`` and
         velocities ``(m, 3)`` (NED, metres and metres per second)."""

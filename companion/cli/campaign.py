@@ -20,6 +20,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--chunk-size", type=int, default=250, metavar="N", help="encounters per task (default 250)")
     parser.add_argument("--executor", choices=("dask", "loop"), default="dask",
                         help="dask (default) or loop: the same chunks in this process, for comparison")
+    parser.add_argument("--unequipped", choices=("closed-form", "simulated"), default="closed-form",
+                        help="how the unequipped runs are made: closed-form (default; exact for the encounter "
+                        "sets' straight leg, simulated otherwise) or simulated (the 50 Hz loop, for comparison)")
     parser.add_argument("--out", metavar="DIR", default="out/campaign",
                         help="checkpoints, metrics.json and worst-encounter scenarios (default out/campaign)")
     parser.add_argument("--worst", type=int, default=10, metavar="K", help="worst encounters to save (default 10)")
@@ -35,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     strategies = ("none", "optimal", "seed") if args.with_seed else ("none", "optimal")
     try:
         spec = CampaignSpec(encounters=args.encounters, seed=args.seed, variant=args.variant,
-                            strategies=strategies, chunk_size=args.chunk_size)
+                            strategies=strategies, chunk_size=args.chunk_size, unequipped=args.unequipped)
         res = run_campaign(spec, args.out, executor=args.executor, scheduler=args.scheduler,
                            workers=args.workers, worst_k=args.worst)
     except (CampaignError, ValueError) as exc:

@@ -18,7 +18,9 @@ Guarantees and how they are kept:
   scenario YAML files, replayable with ``companion simulate`` and ``sim-vehicle``.
 
 The chunk runner (:func:`run_chunk`) is a plain function of its arguments; the same chunks can be
-run in a plain loop (``executor="loop"``) to measure the engine's overhead.
+run in a plain loop (``executor="loop"``) to measure the engine's overhead. The unequipped runs
+are computed in closed form by default (``CampaignSpec.unequipped``, see
+:mod:`companion.sim.eval.unequipped`); the equipped ones always fly the fast-time loop.
 """
 
 from __future__ import annotations
@@ -71,8 +73,15 @@ class CampaignSpec:
     variant: str = "straight"
     strategies: tuple[str, ...] = ("none", "optimal")
     chunk_size: int = 250
+    # How the unequipped runs are made (companion.sim.eval.runner): part of the identity, so a
+    # campaign never mixes chunks made both ways.
+    unequipped: str = "closed-form"
 
     def __post_init__(self) -> None:
+        from companion.sim.eval.runner import UNEQUIPPED_ENGINES
+
+        if self.unequipped not in UNEQUIPPED_ENGINES:
+            raise CampaignError(f"--unequipped must be one of {', '.join(UNEQUIPPED_ENGINES)}, got {self.unequipped!r}")
         if self.encounters < 1:
             raise CampaignError(f"--encounters must be >= 1, got {self.encounters}")
         if self.chunk_size < 1:
@@ -100,7 +109,8 @@ def run_chunk(spec: CampaignSpec, start: int, stop: int) -> ChunkResult:
 
     cols: dict[str, dict[str, list[Any]]] = {s: {f: [] for f in FIELDS} for s in spec.strategies}
     for i in range(start, stop):
-        rec = run_encounter(i, seed=spec.seed, variant=spec.variant, strategies=spec.strategies)
+        rec = run_encounter(i, seed=spec.seed, variant=spec.variant, strategies=spec.strategies,
+                            unequipped=spec.unequipped)  # type: ignore[arg-type]
         for s in spec.strategies:
             run = rec["runs"][s]
             for f in FIELDS:

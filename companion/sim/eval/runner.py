@@ -12,11 +12,15 @@ penetrated: sphere of RS, or cylinder RS x ``height_m``), ``manoeuvres`` (manoeu
 route).
 
 Truth is sampled at the sim's 50 Hz integration rate (``sim_vehicle.truth``).
+
+``unequipped``: how the ``none`` runs are made. ``"closed-form"`` (the default) computes them
+without the 50 Hz loop where that is exact (:mod:`companion.sim.eval.unequipped`: the encounter
+sets' single straight leg) and simulates the rest; ``"simulated"`` always flies the loop.
 """
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from typing import Any, Iterable, Literal
 
 import numpy as np
 
@@ -26,6 +30,8 @@ from companion.sim.fastsim import run_scenario
 NMAC_H_M = 152.4  # 500 ft
 NMAC_V_M = 30.5  # 100 ft
 STRATEGIES: tuple[str, ...] = ("none", "seed", "optimal")
+UNEQUIPPED_ENGINES: tuple[str, ...] = ("closed-form", "simulated")
+Unequipped = Literal["closed-form", "simulated"]
 _SENSE = {"left": ("lat", -1), "right": ("lat", 1), "up": ("vert", 1), "down": ("vert", -1)}
 
 
@@ -98,22 +104,32 @@ def outcome(result: Any, cfg: CompanionConfig) -> dict[str, Any]:
     return out
 
 
-def fly(scenario: Any, cfg: CompanionConfig, strategy: str) -> dict[str, Any]:
-    """One fast-time run of ``scenario`` with ``strategy``, reduced to an outcome."""
+def fly(scenario: Any, cfg: CompanionConfig, strategy: str, *, unequipped: Unequipped = "closed-form") -> dict[str, Any]:
+    """One fast-time run of ``scenario`` with ``strategy``, reduced to an outcome (``unequipped``:
+    see the module doc)."""
+    if unequipped not in UNEQUIPPED_ENGINES:
+        raise ValueError(f"unequipped must be one of {', '.join(UNEQUIPPED_ENGINES)}, got {unequipped!r}")
     gates = (NMAC_V_M,) if cfg.safety.volume == "sphere" else (NMAC_V_M, cfg.safety.height_m)
+    if strategy == "none" and unequipped == "closed-form":
+        from companion.sim.eval.unequipped import closed_form_reason, fly_unequipped
+
+        if closed_form_reason(scenario, cfg) is None:
+            return outcome(fly_unequipped(scenario, cfg, truth_vertical_gates_m=gates), cfg)
     res = run_scenario(scenario, cfg, strategy, record_truth=False, truth_vertical_gates_m=gates)
     return outcome(res, cfg)
 
 
 def run_encounter(index: int, *, seed: int = 1, variant: str = "straight",
-                  strategies: tuple[str, ...] = STRATEGIES, cfg: CompanionConfig | None = None) -> dict[str, Any]:
-    """Encounter ``index`` flown with each strategy: ``{"encounter": {...}, "runs": {strategy: outcome}}``."""
+                  strategies: tuple[str, ...] = STRATEGIES, cfg: CompanionConfig | None = None,
+                  unequipped: Unequipped = "closed-form") -> dict[str, Any]:
+    """Encounter ``index`` flown with each strategy: ``{"encounter": {...}, "runs": {strategy: outcome}}``
+    (``unequipped``: see the module doc)."""
     from companion.sim.eval.encounters import encounter_scenario, sample_encounter
 
     cfg = cfg or CompanionConfig()
     enc = sample_encounter(index, seed, variant)
     sc = encounter_scenario(enc)
-    return {"encounter": enc.as_dict(), "runs": {s: fly(sc, cfg, s) for s in strategies}}
+    return {"encounter": enc.as_dict(), "runs": {s: fly(sc, cfg, s, unequipped=unequipped) for s in strategies}}
 
 
 def run_arena(arena: Any, n_static: int, n_moving: int, index: int, *, seed: int = 1,
@@ -141,4 +157,4 @@ def run_arena(arena: Any, n_static: int, n_moving: int, index: int, *, seed: int
     return {"row": [n_static, n_moving], "index": index, "runs": runs, "oracle": oracle}
 
 
-__all__ = ["NMAC_H_M", "NMAC_V_M", "STRATEGIES", "event_counts", "fly", "outcome", "run_arena", "run_encounter"]
+__all__ = ["NMAC_H_M", "NMAC_V_M", "STRATEGIES", "UNEQUIPPED_ENGINES", "event_counts", "fly", "outcome", "run_arena", "run_encounter"]
