@@ -26,7 +26,7 @@ advances along the chord of the arc (midpoint heading), which is second-order ac
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from sim_vehicle.scenario import VehicleSpec
 
@@ -164,8 +164,8 @@ def step(state: VehicleState, command: ControlCommand, params: VehicleParams, dt
     climb_target = _clamp(command.climb_mps, -params.max_descent_mps, params.max_climb_mps)
     climb = _approach(state.climb_mps, climb_target, params.max_vert_accel_mps2 * dt_s)
 
-    return replace(
-        state,
+    # Every field is set, so the constructor directly (dataclasses.replace costs a field walk).
+    return VehicleState(
         t_s=state.t_s + dt_s,
         north_m=state.north_m + v_mid * math.cos(heading_mid) * dt_s,
         east_m=state.east_m + v_mid * math.sin(heading_mid) * dt_s,

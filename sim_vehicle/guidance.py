@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 from sim_vehicle.dynamics import G_MPS2, ControlCommand, VehicleParams, VehicleState, turn_radius_m
 
@@ -41,11 +42,12 @@ class Leg:
     alt_m: float
     speed_mps: float
 
-    @property
+    # cached: a leg is frozen, and the sim asks for these several times per 50 Hz step
+    @cached_property
     def length_m(self) -> float:
         return math.hypot(self.to_north_m - self.from_north_m, self.to_east_m - self.from_east_m)
 
-    @property
+    @cached_property
     def track_rad(self) -> float:
         return math.atan2(self.to_east_m - self.from_east_m, self.to_north_m - self.from_north_m)
 
@@ -73,9 +75,10 @@ def leg_progress(state: VehicleState, leg: Leg) -> LegProgress:
     return LegProgress(cross_track_m=-ue * pn + un * pe, along_track_m=un * pn + ue * pe, distance_to_go_m=to_go)
 
 
-def leg_reached(state: VehicleState, leg: Leg, acceptance_radius_m: float) -> bool:
-    """True when the leg's target counts as reached (acceptance radius or passed the end)."""
-    p = leg_progress(state, leg)
+def leg_reached(state: VehicleState, leg: Leg, acceptance_radius_m: float, progress: LegProgress | None = None) -> bool:
+    """True when the leg's target counts as reached (acceptance radius or passed the end).
+    ``progress``: ``leg_progress(state, leg)`` if the caller has it."""
+    p = leg_progress(state, leg) if progress is None else progress
     return p.distance_to_go_m <= acceptance_radius_m or p.along_track_m >= leg.length_m
 
 
@@ -106,10 +109,12 @@ def _course_command(
     return ControlCommand(bank_rad=bank, climb_mps=climb, speed_mps=speed_mps)
 
 
-def follow_leg(state: VehicleState, leg: Leg, params: VehicleParams, *, stop_at_end: bool = False) -> ControlCommand:
+def follow_leg(state: VehicleState, leg: Leg, params: VehicleParams, *, stop_at_end: bool = False,
+               progress: LegProgress | None = None) -> ControlCommand:
     """Control command to track ``leg`` (pure). ``stop_at_end`` makes a multirotor decelerate to
-    a hover at the target (its last waypoint)."""
-    p = leg_progress(state, leg)
+    a hover at the target (its last waypoint). ``progress``: ``leg_progress(state, leg)`` if the
+    caller has it."""
+    p = leg_progress(state, leg) if progress is None else progress
     if leg.length_m < 1e-6:
         course = math.atan2(leg.to_east_m - state.east_m, leg.to_north_m - state.north_m)
     else:

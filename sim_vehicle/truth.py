@@ -35,6 +35,8 @@ from sim_vehicle.dynamics import VehicleState
 from sim_vehicle.scenario import Scenario
 
 LOG_PERIOD_S = 0.1  # truth log rate: 10 Hz of sim time
+_BLOCK_STEPS = 64  # integration steps reduced together (see TruthRecorder._reduce)
+_BLOCK_ELEMENTS = 1 << 16  # at most this many (step, target) pairs per block
 
 
 def nominal_path_length_m(scenario: Scenario) -> float:
@@ -61,6 +63,15 @@ class TruthRecorder:
         self._best_t = np.full(n, np.nan)
         self._best_gated = np.full((len(self.vertical_gates_m), n), np.inf)
         self._gates_col = np.array(self.vertical_gates_m, dtype=float)[:, None]
+        # Steps not yet reduced into the minima: reducing a block of steps in one go takes the
+        # same elementwise operations as one step at a time, in a few numpy calls instead of a
+        # dozen per step (the sim's largest single cost). Absent targets stay at +inf.
+        self._block = max(1, min(_BLOCK_STEPS, _BLOCK_ELEMENTS // max(n, 1)))
+        self._buf_own = np.empty((self._block, 3))
+        self._buf_pos = np.full((self._block, n, 3), np.inf)
+        self._buf_present = np.zeros((self._block, n), dtype=bool)
+        self._buf_t = np.empty(self._block)
+        self._buffered = 0
         self._path_m = 0.0
         self._last_pos: tuple[float, float, float] | None = None
         self.t_s = 0.0
@@ -84,22 +95,20 @@ class TruthRecorder:
             self._path_m += math.dist(self._last_pos, here)
         self._last_pos = here
         if len(ids):
-            own = np.array([state.north_m, state.east_m, -state.alt_m])
-            d = pos_ned - own
-            horiz = np.hypot(d[:, 0], d[:, 1])
-            vert = np.abs(d[:, 2])
-            dist = np.hypot(horiz, vert)
             idx = self._index_of(ids) if index is None else index
-            better = dist < self._best_d[idx]
-            if better.any():
-                k = idx[better]
-                self._best_d[k] = dist[better]
-                self._best_h[k] = horiz[better]
-                self._best_v[k] = vert[better]
-                self._best_t[k] = t
-            if self.vertical_gates_m:
-                gated = np.where(vert[None, :] <= self._gates_col, horiz[None, :], np.inf)
-                self._best_gated[:, idx] = np.minimum(self._best_gated[:, idx], gated)
+            b = self._buffered
+            self._buf_own[b] = (state.north_m, state.east_m, -state.alt_m)
+            self._buf_t[b] = t
+            if len(idx) == len(self._ids):
+                self._buf_pos[b, idx] = pos_ned
+                self._buf_present[b] = True
+            else:
+                self._buf_present[b] = False
+                self._buf_present[b, idx] = True
+                self._buf_pos[b, idx] = pos_ned
+            self._buffered = b + 1
+            if self._buffered == self._block:
+                self._reduce()
         if self.keep_rows and t >= self._next_log_t - 1e-9:
             self._next_log_t += LOG_PERIOD_S
             if self._next_log_t <= t:  # a caller skipped ahead: resynchronise
@@ -127,6 +136,34 @@ class TruthRecorder:
                 }
             )
 
+    def _reduce(self) -> None:
+        """Fold the buffered steps into the per-target minima, exactly as one step at a time
+        would: the first minimum wins (strict ``<``), absent targets never count."""
+        m = self._buffered
+        if m == 0:
+            return
+        self._buffered = 0
+        present = self._buf_present[:m]
+        d = self._buf_pos[:m] - self._buf_own[:m, None, :]
+        horiz = np.hypot(d[..., 0], d[..., 1])
+        vert = np.abs(d[..., 2])
+        dist = np.where(present, np.hypot(horiz, vert), np.inf)
+        first = np.argmin(dist, axis=0)  # (n,) the first step at each target's block minimum
+        cols = np.arange(dist.shape[1])
+        best = dist[first, cols]
+        better = best < self._best_d
+        if better.any():
+            k = cols[better]
+            f = first[better]
+            self._best_d[k] = best[better]
+            self._best_h[k] = horiz[f, k]
+            self._best_v[k] = vert[f, k]
+            self._best_t[k] = self._buf_t[:m][f]
+        if self.vertical_gates_m:
+            inside = (vert[None, :, :] <= self._gates_col[:, :, None]) & present[None, :, :]
+            gated = np.where(inside, horiz[None, :, :], np.inf).min(axis=1)
+            np.minimum(self._best_gated, gated, out=self._best_gated)
+
     def index_of(self, ids: NDArray[np.int64]) -> NDArray[np.intp]:
         """Positions of ``ids`` in the recorder's per-target arrays (ValueError if unknown)."""
         return self._index_of(np.asarray(ids, dtype=np.int64))
@@ -140,6 +177,7 @@ class TruthRecorder:
     @property
     def closest_approach(self) -> dict[str, dict[str, float]]:
         """Per-target closest approach, keyed by the id as a decimal string (seen targets only)."""
+        self._reduce()
         out: dict[str, dict[str, float]] = {}
         for j, tid in enumerate(self._ids):
             if math.isfinite(self._best_d[j]):
@@ -153,6 +191,7 @@ class TruthRecorder:
 
     @property
     def min_distance_m(self) -> float | None:
+        self._reduce()
         finite = self._best_d[np.isfinite(self._best_d)]
         return round(float(finite.min()), 3) if len(finite) else None
 
@@ -164,6 +203,7 @@ class TruthRecorder:
         self, *, completed: bool, mission_uploads: int, final_mission: list[dict[str, Any]]
     ) -> dict[str, Any]:
         """The ``--summary`` object (docs/interfaces.md)."""
+        self._reduce()
         out = {
             "scenario": self.scenario.name,
             "sim_time_s": round(self.t_s, 3),

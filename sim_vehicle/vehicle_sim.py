@@ -123,6 +123,7 @@ class VehicleSim:
         self._events: list[SimEvent] = []
         self._reports_t_s = -0.01  # reports due in (t_prev, t]; the first batch includes t = 0
         self._acc_s = 0.0
+        self._progress_memo: tuple[VehicleState, guidance.Leg, guidance.LegProgress] | None = None
         self._nav: _Nav = self._loiter_here(None)
         if self.mode == "AUTO":
             self._load_current(leg_from=None)
@@ -400,7 +401,10 @@ class VehicleSim:
     def _command(self) -> dynamics.ControlCommand:
         nav = self._nav
         if nav.kind == "leg" and nav.leg is not None:
-            return guidance.follow_leg(self.state, nav.leg, self.params, stop_at_end=nav.final)
+            memo = self._progress_memo
+            # the sequencing check after the last step measured this state on this leg already
+            known = memo[2] if memo is not None and memo[0] is self.state and memo[1] is nav.leg else None
+            return guidance.follow_leg(self.state, nav.leg, self.params, stop_at_end=nav.final, progress=known)
         return guidance.hold_position(
             self.state, north_m=nav.north_m, east_m=nav.east_m, alt_m=nav.alt_m,
             speed_mps=self.speed_target_mps, radius_m=self.params.loiter_radius_m, params=self.params,
@@ -410,7 +414,9 @@ class VehicleSim:
         nav = self._nav
         if nav.kind != "leg" or nav.leg is None:
             return
-        if not guidance.leg_reached(self.state, nav.leg, nav.acceptance_radius_m):
+        progress = guidance.leg_progress(self.state, nav.leg)
+        self._progress_memo = (self.state, nav.leg, progress)
+        if not guidance.leg_reached(self.state, nav.leg, nav.acceptance_radius_m, progress):
             return
         here = (nav.north_m, nav.east_m)
         if nav.seq is None:  # a guided target

@@ -143,3 +143,33 @@ def test_sim_clock_float_drift_never_duplicates_or_skips_a_report():
     keys = [(round(r.t_s, 6), r.track_id) for r in reps]
     assert len(keys) == len(set(keys))
     assert all(sum(1 for k in keys if k[1] == i + 1) in (60, 61) for i in range(3))
+
+
+def test_truth_reduced_in_blocks_equals_step_by_step(monkeypatch):
+    """The recorder folds blocks of steps into its minima at once; the result must be exactly
+    the step-at-a-time one (first minimum wins, absent targets never count, gates included),
+    across block boundaries and with targets appearing and disappearing mid-block."""
+    import sim_vehicle.truth as truth
+
+    sc = scenario(traffic=[
+        {"id": 1, "sensor": "adsb", "position": {"north_m": 3000, "east_m": 40, "alt_m": 110},
+         "velocity": {"north_mps": -30, "up_mps": 0.5}},
+        {"id": 2, "sensor": "radar", "position": {"north_m": 800, "east_m": -20, "alt_m": 100},
+         "appear_s": 13.37, "disappear_s": 41.01},
+        # closest while absent: it must not count before it appears
+        {"id": 3, "sensor": "adsb", "position": {"north_m": 400, "east_m": 5, "alt_m": 100},
+         "velocity": {"east_mps": 2}, "appear_s": 29.99},
+    ], duration_s=90)
+
+    def run():  # noqa: ANN202
+        sim = VehicleSim(sc, truth_vertical_gates_m=(30.5, 5.0))
+        while not sim.finished(0):
+            sim.step(0.7)
+        return sim.summary()
+
+    blocked = run()
+    monkeypatch.setattr(truth, "_BLOCK_STEPS", 1)
+    assert run() == blocked
+    monkeypatch.setattr(truth, "_BLOCK_STEPS", 7)
+    assert run() == blocked
+    assert blocked["closest_approach"]["3"]["t_s"] >= 29.99
