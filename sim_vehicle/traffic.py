@@ -31,6 +31,7 @@ Optional extensions (scenario fields, absent = the behaviour above):
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -160,9 +161,7 @@ class TrafficModel:
                 if rate == 0.0:
                     dn, de = vn * dt, ve * dt
                 else:
-                    c, s = np.cos(rate * dt), np.sin(rate * dt)
-                    dn = (vn * s - ve * (1.0 - c)) / rate
-                    de = (ve * s + vn * (1.0 - c)) / rate
+                    dn, de = _turn_offset(vn, ve, rate, np.cos(rate * dt), np.sin(rate * dt))
                 pos[sel, i, 0] = p0[0] + dn
                 pos[sel, i, 1] = p0[1] + de
                 pos[sel, i, 2] = p0[2] + vd * dt
@@ -240,7 +239,12 @@ def _advance(
     if rate_rad_s == 0.0:
         return pos + np.array([vn * dt_s, ve * dt_s, v_down_mps * dt_s]), (vn, ve)
     c, s = math.cos(rate_rad_s * dt_s), math.sin(rate_rad_s * dt_s)
-    # v(t) = R(rate t) v0 with heading measured clockwise from north; integrate exactly.
-    dn = (vn * s - ve * (1.0 - c)) / rate_rad_s
-    de = (ve * s + vn * (1.0 - c)) / rate_rad_s
+    dn, de = _turn_offset(vn, ve, rate_rad_s, c, s)
     return pos + np.array([dn, de, v_down_mps * dt_s]), (vn * c - ve * s, ve * c + vn * s)
+
+
+def _turn_offset(vn: Any, ve: Any, rate_rad_s: float, c: Any, s: Any) -> tuple[Any, Any]:
+    """North and east displacement of a constant-rate turn from horizontal velocity
+    ``(vn, ve)``, given ``c, s`` = cos, sin of the angle turned (floats or arrays alike)."""
+    # v(t) = R(rate t) v0 with heading measured clockwise from north; integrate exactly.
+    return (vn * s - ve * (1.0 - c)) / rate_rad_s, (ve * s + vn * (1.0 - c)) / rate_rad_s

@@ -20,7 +20,7 @@ sets' single straight leg) and simulates the rest; ``"simulated"`` always flies 
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Literal
+from typing import Any, Iterable, Literal, get_args
 
 import numpy as np
 
@@ -30,8 +30,8 @@ from companion.sim.fastsim import run_scenario
 NMAC_H_M = 152.4  # 500 ft
 NMAC_V_M = 30.5  # 100 ft
 STRATEGIES: tuple[str, ...] = ("none", "seed", "optimal")
-UNEQUIPPED_ENGINES: tuple[str, ...] = ("closed-form", "simulated")
 Unequipped = Literal["closed-form", "simulated"]
+UNEQUIPPED_ENGINES: tuple[str, ...] = get_args(Unequipped)
 _SENSE = {"left": ("lat", -1), "right": ("lat", 1), "up": ("vert", 1), "down": ("vert", -1)}
 
 

@@ -37,9 +37,8 @@ from typing import Any
 import numpy as np
 
 from companion.config import CompanionConfig
+from companion.core.model import MAV_CMD_NAV_WAYPOINT
 from companion.sim.fastsim import FastSimResult, _distance_to_polyline, _route_polyline, effective_config
-
-_NAV_WAYPOINT = 16
 
 
 def closed_form_reason(scenario: Any, cfg: CompanionConfig, flavour: str = "ardupilot") -> str | None:
@@ -91,7 +90,7 @@ def fly_unequipped(scenario: Any, cfg: CompanionConfig | None = None, *,
     speed = params.cruise_speed_mps
     # Where the sim navigates to: its mission store's items, after the lat/lon round trip.
     store = MissionStore(scenario.origin, "ardupilot", scenario_mission_items(scenario, "ardupilot"))
-    first = next(i for i in range(store.count) if store.item(i).command == _NAV_WAYPOINT and i >= store.first_seq)
+    first = next(i for i in range(store.count) if store.item(i).command == MAV_CMD_NAV_WAYPOINT and i >= store.first_seq)
     n0, e0, _ = store.local_position(store.item(first))
     n1, e1, alt1 = store.local_position(store.item(store.count - 1))
     if (n0, e0) != (start.north_m, start.east_m) or e1 != e0:
