@@ -52,17 +52,23 @@ cheapest of the first non-empty tier wins:
    within ``H2`` (a detour that only pushes the conflict past the look-ahead -- the rest of a
    head-on, or a slow approach -- would be re-planned as the window slides);
 2. it keeps every remembered pass side (below);
-3. it *lasts*: clear, within ``H + planner.commit_guard_fraction * H``, of the volume inflated by the
+3. it *clears the static field*: no stationary track enters the volume within ``H2`` either
+   (in an obstacle field the cheapest detour around one obstacle often rejoins the route into
+   the next, past the look-ahead; it would be kept until that obstacle came within ``H`` and then
+   re-planned, one more mission upload each time);
+4. it *lasts*: clear, within ``H + planner.commit_guard_fraction * H``, of the volume inflated by the
    *commit margin* ``planner.commit_extra_m + planner.commit_growth_mps * t`` on top of the plain inflation
    (``t`` the time of the closest approach: prediction error grows with time, e.g. a radar
    track's velocity wobbles by 1-2 m/s). Plans are made with this spare margin and kept while
    clear with the plain one, so path-following error and track noise do not re-plan them.
 
-in the order (1, 2, 3), (1, 2), (1, 3), (1), (2, 3), (2), (3), none of them. When crewed traffic
-(``planner.rules_of_air``, :mod:`rules_of_air`) is among the threats, a tier *complies* (passes
-every crewed threat on the side the rules of the air prefer and does not climb or descend
-across its level) sits between 2 and 3: (1, 2, c, 3), (1, 2, c), (1, 2, 3), (1, 2), ... -- a
-preference among equally safe candidates; without crewed threats the order above is unchanged.
+in the order (1, 2, 3, 4), (1, 2, 3), (1, 2, 4), (1, 2), (1, 3, 4), ..., (4), none of them (the
+criteria as the bits of a binary count down). When crewed traffic (``planner.rules_of_air``,
+:mod:`rules_of_air`) is among the threats, a criterion *complies* (passes every crewed threat on
+the side the rules of the air prefer and does not climb or descend across its level) sits
+between 2 and 3: (1, 2, c, 3, 4), (1, 2, c, 3), ... -- a preference among equally safe
+candidates; without crewed threats the order above is unchanged. The gap search (second stage)
+runs when no first-stage candidate meets 1, 2 and 3.
 Cost (metres) =
 extra path length + altitude change (climb and return) + time lost to a slower speed (times
 cruise speed) + ``side_change_penalty * look-ahead distance`` when its side of the route is
@@ -204,6 +210,7 @@ class _Stage(NamedTuple):
     segs: object  # trajectory.Segments
     resolves: NDArray[np.bool_]  # no threat enters the volume within H2
     complying: NDArray[np.bool_]  # passes every crewed threat as the rules of the air prefer
+    static_clear: NDArray[np.bool_]  # no stationary track enters the volume within H2
 
 
 class _KnotBatch:
@@ -681,6 +688,7 @@ class OptimalPlanner:
         pen = self.cfg.planner.side_change_penalty * D
         extra_lat, extra_alt = self._plan_offsets(frame)
         keys = ta.keys[side_idx]
+        static_idx = np.flatnonzero(ta.stationary) if len(ta) else np.zeros(0, np.int64)
 
         def stage(cands: list[_Cand]) -> _Stage:
             batch, segs, clr = self._evaluate(own, route, frame, ta, cands)
@@ -688,6 +696,9 @@ class OptimalPlanner:
             clear = first > H
             # clear of the threats being avoided for the whole encounter, not merely deferred
             resolves = clear & (clr.track_entry_s[:, threat_idx].min(axis=1, initial=np.inf) > H2)
+            # clear of every stationary track over the whole encounter horizon: a plan whose rejoin
+            # leads into the next obstacle of a field would be re-planned once it comes within H
+            static_clear = clear & (clr.track_entry_s[:, static_idx].min(axis=1, initial=np.inf) > H2)
             lasting = clr.track_entry_extra_s.min(axis=1, initial=np.inf) > H + self.commit_guard_s
             late = np.isfinite(first) & clear
             future = np.where(late, np.clip((H2 - first) / max(H2 - H, 1e-6), 0.0, 1.0), 0.0)
@@ -705,20 +716,22 @@ class OptimalPlanner:
             complying = self._complying(own, ta, segs, clear | lasting, crewed)
             return _Stage(cands=cands, batch=batch, clr=clr, cost=cost, clear=clear, reverses=reverses,
                           lateral=lateral, vertical=vertical, lasting=lasting, segs=segs, resolves=resolves,
-                          complying=complying)
+                          complying=complying, static_clear=static_clear)
 
         stages: list[_Stage] = []
 
         def resolved() -> bool:
-            # a side-keeping candidate that resolves the threats: no further stage needed
-            return any((st.resolves & ~st.reverses).any() for st in stages)
+            # a side-keeping candidate that resolves the threats and clears the static field: no
+            # further stage needed
+            return any((st.resolves & ~st.reverses & st.static_clear).any() for st in stages)
 
         def add(cands: list[_Cand]) -> bool:
             if cands:
                 stages.append(stage(cands))
             return bool(cands)
 
-        # single offsets; then, when none resolves the threats, the gap search of the predicted
+        # single offsets; then, when none resolves the threats (keeping the sides, clear of the
+        # static field), the gap search of the predicted
         # free space; the chains only when the gap search has nothing (disabled, or no way
         # through at any margin): in a dense field it finds what the chains would, and the
         # chains' few hundred candidates cost more than it does
@@ -748,12 +761,14 @@ class OptimalPlanner:
         # then keeps every remembered side, then (crewed threats only) complies with the rules
         # of the air, then lasts (commit margin) past the guard
         rules = (True, False) if crewed is not None else (False,)
-        tiers = [(r, k, c, la) for r in (True, False) for k in (True, False) for c in rules for la in (True, False)]
-        for resolves, keep_sides, complies, lasts in tiers:
+        tiers = [(r, k, c, f, la) for r in (True, False) for k in (True, False) for c in rules for f in (True, False)
+                 for la in (True, False)]
+        for resolves, keep_sides, complies, field, lasts in tiers:
             best = None
             for st in stages:
                 ok = (st.lasting if lasts else st.clear) & (~st.reverses if keep_sides else True) \
-                    & (st.resolves if resolves else True) & (st.complying if complies else True)
+                    & (st.resolves if resolves else True) & (st.complying if complies else True) \
+                    & (st.static_clear if field else True)
                 if ok.any():
                     k = int(np.flatnonzero(ok)[np.argmin(st.cost[ok])])
                     if best is None or st.cost[k] < best[0]:

@@ -28,7 +28,7 @@ RS = CompanionConfig().safety.radius_m
 SIDE_MIN_M = 0.5 * RS  # a smaller lateral miss is a pass above/below, not a side
 
 # upload targets (the fastsim summary's mission_uploads, restore included)
-MAX_UPLOADS = {"obstacle_field": 7, "demo": 6}
+MAX_UPLOADS = {"obstacle_field": 4, "demo": 5}
 SINGLE_THREAT = ("head_on", "overtaking", "climbing_intruder", "crossing_right", "stationary_obstacle", "popup")
 MAX_UPLOADS_SINGLE = 3
 

@@ -135,3 +135,20 @@ def test_past_the_routes_end_the_way_back_to_its_last_waypoint_is_what_gets_chec
     d = planner.decide(now=0.0, own=own(north=2300.0, east=-800.0), tracks=tracks([(2150.0, -400.0, 100.0)]),
                        route=north_route(2000.0))
     assert [t.track_id for t in d.threats] == [1]
+
+
+@pytest.mark.parametrize("second_m", [(1900.0, 0.0), (2000.0, -100.0), (2100.0, 50.0)])
+def test_a_plan_does_not_rejoin_into_the_next_obstacle_of_a_static_field(second_m) -> None:
+    # An obstacle on the route within the look-ahead, a second one past it (entered only after H
+    # on the route, so not a threat yet) where the cheapest detour around the first would come back.
+    # The plan must be clear of both over the encounter horizon: a plan that rejoins into the
+    # second would be re-planned (one more upload) as soon as it comes within H.
+    trk = tracks([[1000, 0, 100], [second_m[0], second_m[1], 100]])
+    planner = OptimalPlanner(CFG)
+    d = planner.decide(now=0.0, own=own(), tracks=trk, route=north_route())
+    assert d.action == "avoid" and d.plan.feasible
+    h2 = 2.0 * CFG.safety.lookahead_s
+    segs = segments_for(own(), [path_vertices(d.plan.waypoints, north_route(), d.plan.rejoin_index, 20.0)], LIM, h2)
+    vol = SafetyVolume.from_config(CFG.safety)
+    clr = check(segs, trk.pos_ned, trk.vel_ned, vol, np.full(len(trk), CFG.planner.margin_m))
+    assert clr.first_entry_s[0] > h2, f"the plan enters an obstacle at {clr.first_entry_s[0]:.1f} s (track entries {clr.track_entry_s[0]})"
