@@ -434,7 +434,7 @@ def check(
     inflate_m: NDArray[np.float64],
     *,
     extra_m: float = 0.0,
-    extra_growth_mps: float = 0.0,
+    extra_growth_mps: float | NDArray[np.float64] = 0.0,
     margin_horizon_s: float | None = None,
 ) -> Clearance:
     """Clearance of each of ``K`` trajectories against ``N`` tracks (``pos_ned``, ``vel_ned``:
@@ -443,7 +443,8 @@ def check(
     ``extra_m`` (>= 0, at most the volume's smallest extent): also report entry times for the
     volume inflated by ``inflate_m + extra_m + extra_growth_mps * t`` (``track_entry_extra_s``),
     ``t`` the time of the pair's closest approach on the segment (prediction error grows with
-    time), the extra capped at the smallest extent; with ``margin_horizon_s`` only for the
+    time; a float, or (N,) one per track), the extra capped at the smallest extent; with
+    ``margin_horizon_s`` only for the
     candidates clear (plain) up to it, the others keep their plain entry times. ``margin_horizon_s``:
     ``min_sep_m``/``min_margin_m`` only look at the trajectory up to this time (None: all of it);
     entry times always cover the whole span of ``segs``.
@@ -458,6 +459,14 @@ def check(
     h_ext = volume.horizontal_extent_m
     if not (0.0 <= extra_m <= min(h_ext, volume.vertical_extent_m)):
         raise ValueError(f"clearance.check: extra_m must be in [0, smallest volume extent], got {extra_m}")
+    growth_n = None  # (N,) per-track growth, or None for one float
+    if np.ndim(extra_growth_mps):
+        growth_n = np.asarray(extra_growth_mps, dtype=np.float64)
+        if growth_n.shape != (N,) or not (np.isfinite(growth_n).all() and (growth_n >= 0).all()):
+            raise ValueError(f"clearance.check: extra_growth_mps must be a float or ({N},) finite values >= 0")
+        any_growth = bool(growth_n.size and growth_n.max() > 0.0)
+    else:
+        any_growth = extra_growth_mps > 0.0
     if N == 0:
         inf = np.full(K, np.inf)
         return Clearance(first_entry_s=inf, min_sep_m=np.full(K, cap), min_margin_m=np.full(K, cap),
@@ -509,7 +518,7 @@ def check(
             np.divide(np.negative(rw, out=rw), tmp, out=tmp)
         np.copyto(ts_free, 0.0)
         np.copyto(ts_free, tmp, where=moving)
-        if extra_m > 0.0 or extra_growth_mps > 0.0:
+        if extra_m > 0.0 or any_growth:
             cap_x = min(h_ext, volume.vertical_extent_m)
             # the stricter test is only asked of candidates that pass the plain one within
             # margin_horizon_s (the rest stay "entered" at their plain entry time)
@@ -521,14 +530,16 @@ def check(
                     sel = np.flatnonzero(sel_b)  # indices: a gather is much cheaper than a boolean compress
                     t0s, durs, tss, infs, fls = t0p[sel], durp[sel], ts_free[ex[sel]], infl[sel], flat[sel]
                     rs, ws = np.take(r, sel, axis=1), np.take(w, sel, axis=1)  # (3, P') with contiguous rows
+                    exs = ex[sel]
                 else:
-                    t0s, durs, tss, infs, fls, rs, ws = t0p, durp, ts_free[ex], infl, flat, r, w
+                    t0s, durs, tss, infs, fls, rs, ws, exs = t0p, durp, ts_free[ex], infl, flat, r, w, ex
             else:
                 track_entry_extra = np.full(K * N, np.inf)
-                t0s, durs, tss, infs, fls, rs, ws = t0p, durp, ts_free[ex], infl, flat, r, w
+                t0s, durs, tss, infs, fls, rs, ws, exs = t0p, durp, ts_free[ex], infl, flat, r, w, ex
             if fls.size:
                 t_ca = t0s + np.clip(tss, 0.0, durs)
-                te_x, _ = entry_exit_rows(rs, ws, volume, durs, infs + np.minimum(extra_m + extra_growth_mps * t_ca, cap_x))
+                growth = extra_growth_mps if growth_n is None else growth_n[pr.n[exs]]
+                te_x, _ = entry_exit_rows(rs, ws, volume, durs, infs + np.minimum(extra_m + growth * t_ca, cap_x))
                 te_x += t0s
                 np.minimum.at(track_entry_extra, fls, te_x)
         # separation statistics, optionally only up to margin_horizon_s

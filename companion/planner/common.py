@@ -74,10 +74,29 @@ def segments_for(
     return build_segments(own.pos_ned, own.vel_ned, verts, spd, limits, horizon_s)
 
 
+def young_velocity_factor(updates: NDArray[np.int64], radar_alpha: float) -> NDArray[np.float64]:
+    """How many times a settled track's velocity error a position-only track's velocity error is,
+    after ``updates`` (n,) reports (>= 1; ``radar_alpha``: ``tracking.radar_alpha``).
+
+    The tracker's expanding-memory start makes a young track's velocity the least-squares slope
+    of its ``u`` positions, whose noise per axis is ``sigma sqrt(12 / (u (u^2 - 1))) / T``
+    (position noise ``sigma``, report interval ``T``); once settled, the alpha-beta filter's is
+    ``sigma sqrt(2 beta^2 / (alpha (4 - 2 alpha - beta))) / T`` (``beta = alpha^2 / (2 - alpha)``:
+    0.198 sigma / T at alpha 0.5). The ratio needs neither ``sigma`` nor ``T``: 7.1 at the second
+    report, 3.6 at the third, 2.3 at the fourth, 1.6 at the fifth, 1.2 at the sixth, 1 from the
+    seventh. A track with one report (no velocity yet) gets the second report's."""
+    a = float(radar_alpha)
+    b = a * a / (2.0 - a)
+    steady = math.sqrt(2.0 * b * b / (a * (4.0 - 2.0 * a - b)))
+    u = np.maximum(np.asarray(updates, dtype=np.float64), 2.0)
+    return np.maximum(np.sqrt(12.0 / (u * (u * u - 1.0))) / steady, 1.0)
+
+
 class TrackArrays:
     """The planner's view of a ``TrackSet``: arrays plus the inflation per track."""
 
-    def __init__(self, tracks, sigma_factor: float, keep: NDArray[np.bool_] | None = None) -> None:  # noqa: ANN001
+    def __init__(self, tracks, sigma_factor: float, keep: NDArray[np.bool_] | None = None, *,  # noqa: ANN001
+                 radar_alpha: float = 0.5) -> None:
         sel = slice(None) if keep is None else keep
         self.ids = np.asarray(tracks.ids)[sel]
         self.is_radar = np.asarray(tracks.is_radar)[sel]
@@ -93,6 +112,17 @@ class TrackArrays:
         # report: the alert volume's uncertainty term does not cover that (see OptimalPlanner)
         self.young = self.is_radar & ~self.stationary & (self.updates < STATIONARY_MIN_UPDATES)
         self.inflate = sigma_factor * self.sigma
+        # how much larger than a settled track's the velocity error of each track is (>= 1):
+        # see young_velocity_factor; only radar movers estimate their velocity from positions
+        self.velocity_error_factor = np.ones(self.ids.shape[0])
+        # Only from the third report: the tracker tests a position-only track for stationarity
+        # there, and before it most young radar tracks of a field are still obstacles whose
+        # two-point velocity is noise; planning against those with a 7x allowance turned the
+        # first plans of a field into wider ones that were re-planned all the same (the
+        # alert uses margin_m for them instead, see OptimalPlanner)
+        est = self.is_radar & ~self.stationary & (self.updates >= STATIONARY_MIN_UPDATES)
+        if est.any():
+            self.velocity_error_factor[est] = young_velocity_factor(self.updates[est], radar_alpha)
         # ADS-B and radar id spaces are separate: one key per (id, sensor)
         self.keys = self.ids.astype(np.int64) * 2 + self.is_radar.astype(np.int64)
 
@@ -173,7 +203,7 @@ def check_paths(
     margin_m: float,
     *,
     extra_m: float = 0.0,
-    extra_growth_mps: float = 0.0,
+    extra_growth_mps: float | NDArray[np.float64] = 0.0,
     margin_horizon_s: float | None = None,
 ) -> tuple[Segments, Clearance]:
     """Segments of ``paths`` over ``horizon_s`` checked against ``ta`` with the volume inflated by

@@ -652,11 +652,19 @@ class OptimalPlanner:
         return _Cand(tuple(knots), side, self._kind(knots, y0, h0, None, rs, ext), rejoins, cost)
 
     # ---------------------------------------------------------------- evaluation
+    def _commit_growth(self, ta: TrackArrays) -> NDArray[np.float64]:
+        """(n,) m/s: the commit margin's growth per track, ``planner.commit_growth_mps`` (a
+        settled track's velocity error) times how much larger a young radar track's is
+        (:func:`common.young_velocity_factor`): a plan made on a pop-up's fourth report then has
+        to last against 2.3 times the allowance, instead of being re-planned when its velocity
+        settles."""
+        return self.cfg.planner.commit_growth_mps * ta.velocity_error_factor
+
     def _check(self, own: OwnState, paths: list, ta: TrackArrays):  # noqa: ANN202
         """Check ``paths`` over the encounter horizon; separation statistics within ``H``."""
         return check_paths(
             own, paths, ta, self.volume, self.limits, self.encounter_horizon_s, self.cfg.planner.margin_m,
-            extra_m=self.commit_extra_m, extra_growth_mps=self.cfg.planner.commit_growth_mps, margin_horizon_s=self.horizon_s,
+            extra_m=self.commit_extra_m, extra_growth_mps=self._commit_growth(ta), margin_horizon_s=self.horizon_s,
         )
 
     def _evaluate(self, own: OwnState, route: RouteContext, frame: RouteFrame, ta: TrackArrays, cands: list[_Cand]):  # noqa: ANN202
@@ -667,7 +675,7 @@ class OptimalPlanner:
         segs = build_segments(own.pos_ned, own.vel_ned, verts, spd, self.limits, self.encounter_horizon_s)
         clr = check(
             segs, ta.pos, ta.vel, self.volume, ta.inflate + self.cfg.planner.margin_m,
-            extra_m=self.commit_extra_m, extra_growth_mps=self.cfg.planner.commit_growth_mps, margin_horizon_s=self.horizon_s,
+            extra_m=self.commit_extra_m, extra_growth_mps=self._commit_growth(ta), margin_horizon_s=self.horizon_s,
         )
         return batch, segs, clr
 
@@ -810,7 +818,7 @@ class OptimalPlanner:
         sig = np.asarray(tracks.sigma_m, float)
         reach = self.volume.bounding_radius_m + pc.margin_m + (pc.sigma_factor * float(sig.max()) if sig.size else 0.0)
         keep_mask = prefilter(own, tracks, reach, self.encounter_horizon_s, max(v_now, self.limits.max_speed_mps))
-        ta = TrackArrays(tracks, pc.sigma_factor, keep_mask)
+        ta = TrackArrays(tracks, pc.sigma_factor, keep_mask, radar_alpha=self.cfg.tracking.radar_alpha)
         frame = RouteFrame(route)
         s0, y0 = frame.project(own.pos_ned)
         h0 = own.alt_m - float(frame.alt_at(s0))

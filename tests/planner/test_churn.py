@@ -30,7 +30,7 @@ SIDE_MIN_M = 0.5 * RS  # a smaller lateral miss is a pass above/below, not a sid
 # upload targets (the fastsim summary's mission_uploads, restore included)
 MAX_UPLOADS = {"obstacle_field": 4, "demo": 5}
 SINGLE_THREAT = ("head_on", "overtaking", "climbing_intruder", "crossing_right", "stationary_obstacle", "popup")
-MAX_UPLOADS_SINGLE = 3
+MAX_UPLOADS_SINGLE = 2  # one avoidance and one restore
 
 
 class Recorder(OptimalPlanner):
