@@ -25,7 +25,7 @@ import shutil
 import tempfile
 import time
 
-from companion.sim.campaign import CampaignSpec, run_campaign
+from companion.sim.campaign import CampaignSpec, run_campaign, start_local_cluster
 
 
 def main() -> int:
@@ -89,11 +89,10 @@ def _import_campaign() -> bool:
 def dask_startup_s() -> float:
     """Seconds to start a one-worker local cluster as ``run_campaign`` does, run one task that
     imports the campaign code on the worker, and close it: the fixed cost of the Dask executor."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     t0 = time.monotonic()
-    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
-                           host="127.0.0.1", silence_logs=40)
+    cluster = start_local_cluster(1)
     client = Client(cluster)
     try:
         client.submit(_import_campaign, pure=False).result()

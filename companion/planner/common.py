@@ -120,7 +120,7 @@ class TrackArrays:
         # two-point velocity is noise; planning against those with a 7x allowance turned the
         # first plans of a field into wider ones that were re-planned all the same (the
         # alert uses margin_m for them instead, see OptimalPlanner)
-        est = self.is_radar & ~self.stationary & (self.updates >= STATIONARY_MIN_UPDATES)
+        est = self.is_radar & ~self.stationary & ~self.young
         if est.any():
             self.velocity_error_factor[est] = young_velocity_factor(self.updates[est], radar_alpha)
         # ADS-B and radar id spaces are separate: one key per (id, sensor)

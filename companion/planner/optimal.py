@@ -696,7 +696,7 @@ class OptimalPlanner:
         pen = self.cfg.planner.side_change_penalty * D
         extra_lat, extra_alt = self._plan_offsets(frame)
         keys = ta.keys[side_idx]
-        static_idx = np.flatnonzero(ta.stationary) if len(ta) else np.zeros(0, np.int64)
+        static_idx = np.flatnonzero(ta.stationary)
 
         def stage(cands: list[_Cand]) -> _Stage:
             batch, segs, clr = self._evaluate(own, route, frame, ta, cands)
@@ -767,7 +767,7 @@ class OptimalPlanner:
 
         # preference tiers, all clear within H: resolves the threats over the encounter horizon,
         # then keeps every remembered side, then (crewed threats only) complies with the rules
-        # of the air, then lasts (commit margin) past the guard
+        # of the air, then clears the static field over H2, then lasts (commit margin) past the guard
         rules = (True, False) if crewed is not None else (False,)
         tiers = [(r, k, c, f, la) for r in (True, False) for k in (True, False) for c in rules for f in (True, False)
                  for la in (True, False)]

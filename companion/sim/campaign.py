@@ -202,19 +202,26 @@ def _loop_results(spec: CampaignSpec, todo: Sequence[tuple[int, int]]) -> Iterat
         yield (a, b), run_chunk(spec, a, b)
 
 
+def start_local_cluster(workers: int) -> Any:  # noqa: ANN401 - distributed.LocalCluster (optional import)
+    """The local Dask cluster a campaign runs on without a scheduler address: ``workers``
+    single-threaded worker processes on the loopback interface, no dashboard."""
+    from distributed import LocalCluster
+
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                        host="127.0.0.1", silence_logs=40)
+
+
 def _dask_results(spec: CampaignSpec, todo: Sequence[tuple[int, int]], *, scheduler: str | None, workers: int | None,
                   on_client: Callable[[Any], None] | None) -> Iterator[tuple[tuple[int, int], ChunkResult]]:
     try:
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import Client, as_completed
     except ImportError:
         raise CampaignError("Dask is not installed: pip install 'daa-companion[campaign]' (or use --executor loop)") from None
     cluster = None
     if scheduler:
         client = Client(scheduler, timeout="30s")
     else:
-        n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               host="127.0.0.1", silence_logs=40)
+        cluster = start_local_cluster(workers or os.cpu_count() or 1)
         client = Client(cluster)
     try:
         if on_client is not None:
