@@ -68,6 +68,28 @@ class MavlinkConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class CrewedVolumeConfig:
+    """``safety.crewed_volume``: a larger well-clear volume against crewed traffic than against
+    drones and obstacles (strategy ``optimal``; docs/planner.md, "Per-class volumes"). A
+    cylinder; the defaults are the ASTM F3442 small-UAS well clear (2000 ft horizontally, 250 ft
+    above and below). ``safety.horizontal_margin_m`` / ``vertical_margin_m`` (sensor and
+    altimetry error) are added to it as to the main volume. Who is crewed:
+    ``planner.rules_of_air.crewed_emitter_types`` and ``unknown_is_crewed`` (whether or not the
+    rules of the air are enabled); radar tracks never are. Off by default: every ADS-B intruder of
+    the bundled scenarios and encounter sets reports a crewed type (LIGHT), so turning it on
+    changes every figure measured with them."""
+
+    enabled: bool = False
+    radius_m: float = 609.6  # horizontal radius of the well-clear cylinder
+    height_m: float = 76.2  # half-height: it extends this far above and below us
+
+    def __post_init__(self) -> None:
+        for name in ("radius_m", "height_m"):
+            v = getattr(self, name)
+            _check(v > 0 and math.isfinite(v), name, f"must be a finite number > 0, got {v}")
+
+
+@dataclass(frozen=True, kw_only=True)
 class SafetyConfig:
     radius_m: float = 150.0  # RS: radius of the safety sphere (or the cylinder's horizontal radius)
     volume: Literal["sphere", "cylinder"] = "sphere"
@@ -80,6 +102,7 @@ class SafetyConfig:
     warning_s: float = 20.0  # ... warning
     hysteresis_s: float = 3.0  # a level drops only once time to entry exceeds its threshold by this
     clear_dwell_s: float = 3.0  # 'clear' (and forgetting a track's alert) only after this long without a threat
+    crewed_volume: CrewedVolumeConfig = field(default_factory=CrewedVolumeConfig)  # well clear of crewed traffic
 
     def __post_init__(self) -> None:
         for name in ("radius_m", "height_m", "lookahead_s"):

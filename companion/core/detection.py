@@ -257,6 +257,21 @@ class SafetyVolume:
             vertical_margin_m=float(safety.vertical_margin_m),
         )
 
+    @classmethod
+    def crewed_from_config(cls, safety: "SafetyConfig") -> "SafetyVolume | None":
+        """The well-clear volume against crewed traffic (``safety.crewed_volume``, a cylinder,
+        with the ``safety`` section's margins), or None when it is disabled."""
+        cv = safety.crewed_volume
+        if not cv.enabled:
+            return None
+        return cls(
+            kind="cylinder",
+            radius_m=float(cv.radius_m),
+            half_height_m=float(cv.height_m),
+            horizontal_margin_m=float(safety.horizontal_margin_m),
+            vertical_margin_m=float(safety.vertical_margin_m),
+        )
+
     @property
     def horizontal_extent_m(self) -> float:
         """How far the volume reaches horizontally from its centre, margin included (metres)."""

@@ -87,7 +87,8 @@ class TrackField:
     """Tracks in the route frame, each ``(n,)``: position ``s_m``, ``y_m``, ``h_m`` and velocity
     ``vs_mps``, ``vy_mps``, ``vh_mps``; ``rh_m`` / ``rv_m`` the horizontal and vertical extents of
     each one's volume before inflation (metres). ``sphere``: the volume is a spheroid with those
-    semi-axes, else a cylinder."""
+    semi-axes, else a cylinder (one bool for every track, or ``(n,)`` one per track: per-class
+    volumes)."""
 
     s_m: NDArray[np.float64]
     y_m: NDArray[np.float64]
@@ -97,7 +98,7 @@ class TrackField:
     vh_mps: NDArray[np.float64]
     rh_m: NDArray[np.float64]
     rv_m: NDArray[np.float64]
-    sphere: bool
+    sphere: bool | NDArray[np.bool_]
 
 
 def blocked_cells(lat: Lattice, field: TrackField, *, s0_m: float, speed_mps: float, inflate_m: NDArray[np.float64],
@@ -135,11 +136,14 @@ def blocked_cells(lat: Lattice, field: TrackField, *, s0_m: float, speed_mps: fl
         ex = extra_m[:, None, :, None, None] + inflate_m[:, idx][:, None, None, None, :]  # (G, 1, C, 1, m)
         rh = field.rh_m[idx][None, None, None, None, :] + ex + buffer_m + sweep[None, None, :, None, :]
         rv = field.rv_m[idx][None, None, None, None, :] + ex + VERTICAL_BUFFER_M + vsweep[None, None, :, None, :]
-        if field.sphere:
+        sph = np.broadcast_to(np.asarray(field.sphere, bool), (n,))[idx]
+        r2 = None
+        if sph.any():
             q = 1.0 - (dv / rv) ** 2
             r2 = np.where(q > 0.0, rh * rh * q, -1.0)
-        else:
-            r2 = np.where(np.abs(dv) < rv, rh * rh, -1.0)
+        if not sph.all():
+            r2_cyl = np.where(np.abs(dv) < rv, rh * rh, -1.0)
+            r2 = r2_cyl if r2 is None else np.where(sph, r2, r2_cyl)
         w2 = r2 - d_s[None, None] ** 2  # (G, L, C, k, m): half-chord squared across the column
         g_i, l_i, c_i, k_i, m_i = np.nonzero(w2 > 0.0)
         if g_i.size == 0:

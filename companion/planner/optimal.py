@@ -69,6 +69,13 @@ the side the rules of the air prefer and does not climb or descend across its le
 between 2 and 3: (1, 2, c, 3, 4), (1, 2, c, 3), ... -- a preference among equally safe
 candidates; without crewed threats the order above is unchanged. The gap search (second stage)
 runs when no first-stage candidate meets 1, 2 and 3.
+
+Per-class volumes (``safety.crewed_volume``): when enabled, every check above runs each crewed
+track against the well-clear cylinder and every other track against the main volume
+(:func:`clearance.check_classes`, :attr:`TrackArrays.volume_class`), and against a crewed threat
+the fixed family gets offsets sized by the cylinder (:data:`CREWED_MULTIPLES`). Without crewed
+tracks in view the decisions are those of the main volume alone.
+
 Cost (metres) =
 extra path length + altitude change (climb and return) + time lost to a slower speed (times
 cruise speed) + ``side_change_penalty * look-ahead distance`` when its side of the route is
@@ -116,22 +123,22 @@ from companion.config import CompanionConfig
 from companion.core.detection import AlertState, SafetyVolume, closest_approach
 from companion.core.model import Manoeuvre, OwnState, ThreatLevel, Waypoint
 from companion.planner import AvoidancePlan, Decision, RouteContext
-from companion.planner.clearance import check
+from companion.planner.clearance import check_classes
 from companion.planner.gap_search import SLACK, Lattice, TrackField, blocked_cells, forward_costs, path_ends, shorten, trace_rows
 from companion.planner.common import (
     MAX_TAIL_WAYPOINTS,
     TrackArrays,
-    check_paths,
     first_leg_figures,
     own_course,
     path_vertices,
     prefilter,
     remaining_waypoints,
     same_plan,
+    segments_for,
     threat_report,
 )
 from companion.planner.route import RouteFrame, waypoints_ned
-from companion.planner.rules_of_air import Encounter, classify, complies, crewed_mask
+from companion.planner.rules_of_air import Encounter, classify, complies, crewed_mask, is_crewed
 from companion.planner.sides import SideMemory, pass_sides
 from companion.planner.trajectory import Segments, VehicleLimits, build_segments, sidestep
 
@@ -154,6 +161,17 @@ GAP_MAX_STEP = 3  # rows per column: crossings up to atan(3 * 25 / 50) = 56 degr
 GAP_BUFFER_M = 0.5 * GAP_DY_M  # half a row
 GAP_ALT_SPARE_M = 5.0  # the floor and ceiling layers sit this far inside the altitude limits
 GAP_VELOCITY_BASE_S = 10.0  # a track's route-frame velocity: its positions now and this much later
+# Against a crewed threat (safety.crewed_volume) the fixed family also gets this many of the
+# smallest multiples above 1 of planner.lateral_offsets_rs (altitude_offsets_extent) times the
+# crewed volume's radius (half-height), on the axes where it is larger than the main volume: a pass
+# at 1x its extent never clears it with the margins, and the larger multiples are kilometres off
+# the route (the gap search covers what lies between)
+CREWED_MULTIPLES = 2
+
+
+def _crewed_multiples(mults: tuple[float, ...]) -> list[float]:
+    """The offset multiples used against a crewed threat (see :data:`CREWED_MULTIPLES`)."""
+    return sorted(f for f in mults if f > 1.0)[:CREWED_MULTIPLES]
 
 
 class _Cand(NamedTuple):
@@ -322,6 +340,15 @@ class OptimalPlanner:
     def __init__(self, cfg: CompanionConfig) -> None:
         self.cfg = cfg
         self.volume = SafetyVolume.from_config(cfg.safety)
+        # per-class volumes (clearance.check_classes): class 0 the main volume, class 1 the
+        # well-clear volume of crewed traffic when safety.crewed_volume is enabled
+        self.crewed_volume = SafetyVolume.crewed_from_config(cfg.safety)
+        self.volumes = (self.volume,) if self.crewed_volume is None else (self.volume, self.crewed_volume)
+        # per class (index: TrackArrays.volume_class): extents and bounding radius (m), shape
+        self._class_h_m = np.array([vol.horizontal_extent_m for vol in self.volumes])
+        self._class_v_m = np.array([vol.vertical_extent_m for vol in self.volumes])
+        self._class_bound_m = np.array([vol.bounding_radius_m for vol in self.volumes])
+        self._class_sphere = np.array([vol.kind == "sphere" for vol in self.volumes])
         self.limits = VehicleLimits.from_config(cfg.vehicle)
         self.alerts = AlertState()
         self.plan: AvoidancePlan | None = None
@@ -332,7 +359,8 @@ class OptimalPlanner:
         self.sides = SideMemory(
             SIDE_MIN_FRACTION * self.volume.horizontal_extent_m, SIDE_MIN_FRACTION * self.volume.vertical_extent_m
         )
-        self.commit_extra_m = min(cfg.planner.commit_extra_m, self.volume.horizontal_extent_m, self.volume.vertical_extent_m)
+        self.commit_extra_m = min(cfg.planner.commit_extra_m, *(e for vol in self.volumes
+                                                                 for e in (vol.horizontal_extent_m, vol.vertical_extent_m)))
         self.commit_guard_s = cfg.planner.commit_guard_fraction * cfg.safety.lookahead_s
         self._max_intercept_rad = MAX_INTERCEPT_MULTIROTOR_RAD if cfg.vehicle.type == "multirotor" else MAX_INTERCEPT_RAD
         # rules of the air: the encounter class of each crewed threat (key as in SideMemory),
@@ -354,6 +382,12 @@ class OptimalPlanner:
     @property
     def encounter_horizon_s(self) -> float:
         return ENCOUNTER_HORIZON_FACTOR * self.cfg.safety.lookahead_s
+
+    def _clearance(self, segs: Segments, ta: TrackArrays, inflate_m: NDArray[np.float64], **kw):  # noqa: ANN003, ANN202
+        """:func:`clearance.check_classes` of ``segs`` against ``ta``, each track against its
+        class's volume (keywords as :func:`clearance.check`)."""
+        return check_classes(segs, ta.pos, ta.vel, self.volumes, ta.volume_class if len(self.volumes) > 1 else None,
+                             inflate_m, **kw)
 
     def _lead(self, dy: float, dh: float, v: float) -> float:
         r = self.limits.turn_radius_m(v)
@@ -555,11 +589,10 @@ class OptimalPlanner:
         ahead = ta.pos + ta.vel * GAP_VELOCITY_BASE_S
         s_f, y_f = frame.project_many(ahead)
         h_f = -ahead[:, 2] - frame.alt_at(s_f)
-        n = len(ta)
         return TrackField(
             s_m=s_n, y_m=y_n, h_m=h_n, vs_mps=(s_f - s_n) / GAP_VELOCITY_BASE_S, vy_mps=(y_f - y_n) / GAP_VELOCITY_BASE_S,
-            vh_mps=(h_f - h_n) / GAP_VELOCITY_BASE_S, rh_m=np.full(n, self.volume.horizontal_extent_m),
-            rv_m=np.full(n, self.volume.vertical_extent_m), sphere=self.volume.kind == "sphere",
+            vh_mps=(h_f - h_n) / GAP_VELOCITY_BASE_S, rh_m=self._class_h_m[ta.volume_class],
+            rv_m=self._class_v_m[ta.volume_class], sphere=self._class_sphere[ta.volume_class],
         )
 
     def _gap_candidates(self, frame: RouteFrame, ta: TrackArrays, s0: float, y0: float, h0: float, v: float) -> list[_Cand]:
@@ -662,8 +695,9 @@ class OptimalPlanner:
 
     def _check(self, own: OwnState, paths: list, ta: TrackArrays):  # noqa: ANN202
         """Check ``paths`` over the encounter horizon; separation statistics within ``H``."""
-        return check_paths(
-            own, paths, ta, self.volume, self.limits, self.encounter_horizon_s, self.cfg.planner.margin_m,
+        segs = segments_for(own, paths, self.limits, self.encounter_horizon_s)
+        return segs, self._clearance(
+            segs, ta, ta.inflate + self.cfg.planner.margin_m,
             extra_m=self.commit_extra_m, extra_growth_mps=self._commit_growth(ta), margin_horizon_s=self.horizon_s,
         )
 
@@ -673,8 +707,8 @@ class OptimalPlanner:
         batch = _KnotBatch(frame, [c.knots for c in cands])
         verts, spd = batch.paths(route, self._v_force)
         segs = build_segments(own.pos_ned, own.vel_ned, verts, spd, self.limits, self.encounter_horizon_s)
-        clr = check(
-            segs, ta.pos, ta.vel, self.volume, ta.inflate + self.cfg.planner.margin_m,
+        clr = self._clearance(
+            segs, ta, ta.inflate + self.cfg.planner.margin_m,
             extra_m=self.commit_extra_m, extra_growth_mps=self._commit_growth(ta), margin_horizon_s=self.horizon_s,
         )
         return batch, segs, clr
@@ -695,6 +729,14 @@ class OptimalPlanner:
         D = v * H
         pen = self.cfg.planner.side_change_penalty * D
         extra_lat, extra_alt = self._plan_offsets(frame)
+        if self.crewed_volume is not None and threat_idx.size and ta.volume_class[threat_idx].any():
+            # a crewed threat's well-clear volume is larger than the family's offsets were made for
+            pc, cv = self.cfg.planner, self.crewed_volume
+            for extra, mults, ext_c, ext in ((extra_lat, pc.lateral_offsets_rs, cv.horizontal_extent_m, rs),
+                                             (extra_alt, pc.altitude_offsets_extent, cv.vertical_extent_m,
+                                              self.volume.vertical_extent_m)):
+                if ext_c > ext:
+                    extra.extend(sg * f * ext_c for f in _crewed_multiples(mults) for sg in (1.0, -1.0))
         keys = ta.keys[side_idx]
         static_idx = np.flatnonzero(ta.stationary)
 
@@ -816,9 +858,18 @@ class OptimalPlanner:
         _, v_now = own_course(own, route, self.limits)
         v = self.limits.cruise_speed_mps
         sig = np.asarray(tracks.sigma_m, float)
-        reach = self.volume.bounding_radius_m + pc.margin_m + (pc.sigma_factor * float(sig.max()) if sig.size else 0.0)
-        keep_mask = prefilter(own, tracks, reach, self.encounter_horizon_s, max(v_now, self.limits.max_speed_mps))
-        ta = TrackArrays(tracks, pc.sigma_factor, keep_mask, radar_alpha=self.cfg.tracking.radar_alpha)
+        sig_reach = pc.margin_m + (pc.sigma_factor * float(sig.max()) if sig.size else 0.0)
+        reach_speed = max(v_now, self.limits.max_speed_mps)
+        keep_mask = prefilter(own, tracks, self.volume.bounding_radius_m + sig_reach, self.encounter_horizon_s, reach_speed)
+        if self.crewed_volume is not None and sig.size:
+            # crewed traffic is kept out to the reach of its larger volume (the others exactly as
+            # without per-class volumes)
+            crewed = is_crewed(tracks.emitter_type, tracks.is_radar, pc.rules_of_air)
+            if crewed.any():
+                keep_mask |= crewed & prefilter(own, tracks, self.crewed_volume.bounding_radius_m + sig_reach,
+                                                self.encounter_horizon_s, reach_speed)
+        ta = TrackArrays(tracks, pc.sigma_factor, keep_mask, radar_alpha=self.cfg.tracking.radar_alpha,
+                         crewed=pc.rules_of_air if self.crewed_volume is not None else None)
         frame = RouteFrame(route)
         s0, y0 = frame.project(own.pos_ned)
         h0 = own.alt_m - float(frame.alt_at(s0))
@@ -902,7 +953,7 @@ class OptimalPlanner:
         # error (sqrt(2) sigma / dt per axis) the sigma term does not cover: its alert uses the
         # plan's margin, so a pop-up is avoided at its second report, not its third.
         allowance = np.where(ta.young, pc.margin_m, pc.alert_margin_m)
-        clr = check(segs.take(np.zeros(1, np.int64)), ta.pos, ta.vel, self.volume, ta.inflate + allowance)
+        clr = self._clearance(segs.take(np.zeros(1, np.int64)), ta, ta.inflate + allowance)
         return bool(clr.first_entry_s[0] <= self.horizon_s)
 
     def _remaining_plan(self) -> AvoidancePlan | None:
@@ -946,7 +997,7 @@ class OptimalPlanner:
             pos, vel = ta.pos[idx], ta.vel[idx]
             a = closest_approach(own.pos_ned, own.vel_ned, pos, vel)
             b = closest_approach(own.pos_ned, v_route, pos, vel)
-            far = a.range_m > self.volume.bounding_radius_m + self.cfg.planner.margin_m + ta.inflate[idx]
+            far = a.range_m > self._class_bound_m[ta.volume_class[idx]] + self.cfg.planner.margin_m + ta.inflate[idx]
             passed = far & (a.diverging | (a.t_cpa_s <= 0.0)) & (b.diverging | (b.t_cpa_s <= 0.0))
             done |= set(ta.keys[idx][passed].tolist())
         self.sides.forget(done)
@@ -981,7 +1032,7 @@ class OptimalPlanner:
         if not sel.any():
             return True  # dropped or filtered out: no longer within reach
         cpa = closest_approach(own.pos_ned, own.vel_ned, ta.pos[sel], ta.vel[sel])
-        far = cpa.range_m > self.volume.bounding_radius_m + self.cfg.planner.margin_m
+        far = cpa.range_m > self._class_bound_m[ta.volume_class[sel]] + self.cfg.planner.margin_m
         return bool(np.all((cpa.diverging | (cpa.t_cpa_s <= 0.0)) & far))
 
     def _replan(self, now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin) -> Decision:  # noqa: ANN001
@@ -993,7 +1044,8 @@ class OptimalPlanner:
             t_e = nominal_entry[conflicting]
             p_e = ta.pos[conflicting] + ta.vel[conflicting] * t_e[:, None]
             s_e, _ = frame.project_many(p_e)
-            s_conf_end = float(max(s_e.max(), s0)) + rs + self.cfg.planner.margin_m
+            rs_e = float(self._class_h_m[ta.volume_class[conflicting]].max())  # a crewed threat's is larger
+            s_conf_end = float(max(s_e.max(), s0)) + rs_e + self.cfg.planner.margin_m
         else:
             s_conf_end = s0 + rs
         # pass sides matter for the tracks remembered and the most imminent ones this plan is for

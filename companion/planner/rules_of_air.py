@@ -90,9 +90,16 @@ PASS_SIDE: dict[Encounter, int] = {
 def crewed_mask(emitter_type: NDArray[np.integer], is_radar: NDArray[np.bool_], cfg: RulesOfAirConfig) -> NDArray[np.bool_]:
     """``(n,)``: which tracks count as crewed (``emitter_type``/``is_radar``: ``(n,)``, as in
     ``TrackSet``). All False when the rules are disabled."""
-    et = np.asarray(emitter_type)
     if not cfg.enabled:
-        return np.zeros(et.shape, bool)
+        return np.zeros(np.shape(emitter_type), bool)
+    return is_crewed(emitter_type, is_radar, cfg)
+
+
+def is_crewed(emitter_type: NDArray[np.integer], is_radar: NDArray[np.bool_], cfg: RulesOfAirConfig) -> NDArray[np.bool_]:
+    """``(n,)``: which tracks carry a crew by ``cfg.crewed_emitter_types`` and
+    ``cfg.unknown_is_crewed``, whether or not the rules are enabled (the crewed well-clear
+    volume, ``safety.crewed_volume``, classifies with it too). Radar tracks never are."""
+    et = np.asarray(emitter_type)
     crewed = np.isin(et, np.asarray(cfg.crewed_emitter_types, dtype=np.int64))
     if cfg.unknown_is_crewed:
         crewed |= np.isin(et, np.asarray(UNKNOWN_EMITTER_TYPES, dtype=np.int64))
@@ -178,4 +185,4 @@ def complies(
 
 
 __all__ = ["DEAD_AHEAD_RAD", "MIN_TRACK_SPEED_MPS", "PASS_SIDE", "UNKNOWN_EMITTER_TYPES", "Encounter", "classify",
-           "complies", "crewed_mask"]
+           "complies", "crewed_mask", "is_crewed"]

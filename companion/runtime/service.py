@@ -197,6 +197,9 @@ class CompanionService:
             log.error("cannot open %s: %s", self.url, exc)
             return 1
         log.info("listening for a vehicle on %s", self.link.conn.local_url())
+        if self.cfg.safety.crewed_volume.enabled and self.cfg.planner.strategy != "optimal":
+            log.warning("safety.crewed_volume is only used by planner.strategy optimal; %s checks every track "
+                        "against the main volume", self.cfg.planner.strategy)
         svc = self.cfg.service
         # Three queues, each drained by its own task: heartbeats (link supervision) and
         # mission-protocol replies are never held up or pushed out by a flood of telemetry.

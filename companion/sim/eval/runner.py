@@ -5,7 +5,9 @@ An outcome is a small JSON-able dict (so that it crosses process boundaries chea
 ``strategy``, ``completed``, ``sim_time_s``, ``min_distance_m`` (true 3-D), ``min_h_m`` /
 ``min_v_m`` (components at that minimum), ``nmac`` (the NMAC cylinder, 152.4 m horizontal and
 30.5 m vertical, was penetrated at some step), ``los`` (the configured safety volume was
-penetrated: sphere of RS, or cylinder RS x ``height_m``), ``manoeuvres`` (manoeuvre events),
+penetrated: sphere of RS, or cylinder RS x ``height_m``; with ``safety.crewed_volume`` enabled,
+a crewed intruder is judged by the well-clear cylinder instead, ``radius_m`` x ``height_m``
+without the margins, as the main volume is), ``manoeuvres`` (manoeuvre events),
 ``alerts`` (threat events), ``flicker`` (alerts raised again after a ``clear``),
 ``reversals`` (consecutive manoeuvres of opposite sense: left<->right or up<->down),
 ``path_length_m``, ``nominal_path_length_m``, ``max_dev_m`` (largest horizontal distance from the
@@ -44,6 +46,46 @@ def _gated(summary: dict[str, Any], gate_m: float) -> float:
     raise KeyError(f"no gated closest approach for {gate_m} m in the summary")
 
 
+def _gated_per_track(summary: dict[str, Any], gate_m: float) -> dict[str, float]:
+    """Per target id: smallest horizontal distance while within ``gate_m`` vertically (inf if never)."""
+    for g in summary.get("gated_closest_approach", ()):
+        if abs(g["vertical_gate_m"] - gate_m) < 1e-9:
+            return {k: (float("inf") if v is None else float(v)) for k, v in g["horizontal_m"].items()}
+    raise KeyError(f"no gated closest approach for {gate_m} m in the summary")
+
+
+def crewed_track_ids(scenario: Any, cfg: CompanionConfig) -> frozenset[str]:
+    """The ids (as the summary keys them) of ``scenario``'s crewed intruders when
+    ``safety.crewed_volume`` is enabled, else none: ADS-B traffic whose emitter type
+    ``planner.rules_of_air`` classifies as crewed (:func:`companion.planner.rules_of_air.is_crewed`)."""
+    if not cfg.safety.crewed_volume.enabled:
+        return frozenset()
+    from companion.planner.rules_of_air import is_crewed
+
+    adsb = [t for t in scenario.traffic if t.sensor == "adsb"]
+    if not adsb:
+        return frozenset()
+    crewed = is_crewed(np.array([t.adsb_emitter_type for t in adsb]), np.zeros(len(adsb), bool), cfg.planner.rules_of_air)
+    return frozenset(str(int(t.id)) for t, c in zip(adsb, crewed.tolist()) if c)
+
+
+def _lost_separation(s: dict[str, Any], cfg: CompanionConfig, crewed_ids: frozenset[str]) -> bool:
+    """Whether any target came inside the volume it is judged by (see the module doc)."""
+    rs = cfg.safety.radius_m
+    if not crewed_ids:
+        if cfg.safety.volume == "sphere":
+            md = s["min_distance_m"]
+            return md is not None and md < rs
+        return _gated(s, cfg.safety.height_m) < rs
+    cv = cfg.safety.crewed_volume
+    well_clear = _gated_per_track(s, cv.height_m)
+    if cfg.safety.volume == "sphere":
+        main = {k: c["distance_m"] for k, c in s["closest_approach"].items()}
+    else:
+        main = _gated_per_track(s, cfg.safety.height_m)
+    return any(well_clear.get(k, float("inf")) < cv.radius_m if k in crewed_ids else d < rs for k, d in main.items())
+
+
 def event_counts(events: Iterable[dict[str, Any]]) -> dict[str, int]:
     """Manoeuvres, alerts, alert flicker (re-alerts after a clear), sense reversals, and the
     mission transfers the vehicle received: ``uploads`` (avoidance missions applied) and
@@ -76,17 +118,14 @@ def event_counts(events: Iterable[dict[str, Any]]) -> dict[str, int]:
             "uploads": uploads, "restores": restores}
 
 
-def outcome(result: Any, cfg: CompanionConfig) -> dict[str, Any]:
-    """Reduce a :class:`companion.sim.fastsim.FastSimResult` to an outcome (see the module doc)."""
+def outcome(result: Any, cfg: CompanionConfig, crewed_ids: frozenset[str] = frozenset()) -> dict[str, Any]:
+    """Reduce a :class:`companion.sim.fastsim.FastSimResult` to an outcome (see the module doc;
+    ``crewed_ids``: :func:`crewed_track_ids`, judged by the crewed well-clear volume)."""
     s = result.summary
-    rs = cfg.safety.radius_m
     md = s["min_distance_m"]
     ca = s["closest_approach"]
     best = min(ca.values(), key=lambda c: c["distance_m"]) if ca else None
-    if cfg.safety.volume == "sphere":
-        los = md is not None and md < rs
-    else:
-        los = _gated(s, cfg.safety.height_m) < rs
+    los = _lost_separation(s, cfg, crewed_ids)
     out = {
         "strategy": s["strategy"],
         "completed": bool(s["completed"]),
@@ -110,13 +149,16 @@ def fly(scenario: Any, cfg: CompanionConfig, strategy: str, *, unequipped: Unequ
     if unequipped not in UNEQUIPPED_ENGINES:
         raise ValueError(f"unequipped must be one of {', '.join(UNEQUIPPED_ENGINES)}, got {unequipped!r}")
     gates = (NMAC_V_M,) if cfg.safety.volume == "sphere" else (NMAC_V_M, cfg.safety.height_m)
+    crewed = crewed_track_ids(scenario, cfg)
+    if crewed:
+        gates = (*gates, cfg.safety.crewed_volume.height_m)
     if strategy == "none" and unequipped == "closed-form":
         from companion.sim.eval.unequipped import closed_form_reason, fly_unequipped
 
         if closed_form_reason(scenario, cfg) is None:
-            return outcome(fly_unequipped(scenario, cfg, truth_vertical_gates_m=gates), cfg)
+            return outcome(fly_unequipped(scenario, cfg, truth_vertical_gates_m=gates), cfg, crewed)
     res = run_scenario(scenario, cfg, strategy, record_truth=False, truth_vertical_gates_m=gates)
-    return outcome(res, cfg)
+    return outcome(res, cfg, crewed)
 
 
 def run_encounter(index: int, *, seed: int = 1, variant: str = "straight",
@@ -157,4 +199,5 @@ def run_arena(arena: Any, n_static: int, n_moving: int, index: int, *, seed: int
     return {"row": [n_static, n_moving], "index": index, "runs": runs, "oracle": oracle}
 
 
-__all__ = ["NMAC_H_M", "NMAC_V_M", "STRATEGIES", "UNEQUIPPED_ENGINES", "event_counts", "fly", "outcome", "run_arena", "run_encounter"]
+__all__ = ["NMAC_H_M", "NMAC_V_M", "STRATEGIES", "UNEQUIPPED_ENGINES", "crewed_track_ids", "event_counts", "fly", "outcome",
+           "run_arena", "run_encounter"]
