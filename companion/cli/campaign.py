@@ -1,10 +1,15 @@
-"""``companion campaign``: a seeded encounter campaign on Dask (local cluster by default)."""
+"""``companion campaign``: a seeded encounter campaign on Dask (local cluster by default).
+
+The encounters are flown with the configuration of ``companion --config FILE`` (the built-in
+defaults without it); the whole configuration is part of the campaign's identity, so a resumed
+campaign refuses checkpoints flown with other settings."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from companion.config import config_to_dict, load_config
 from companion.sim.campaign import CampaignError, CampaignSpec, run_campaign
 
 
@@ -36,9 +41,13 @@ def _fmt(e: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     strategies = ("none", "optimal", "seed") if args.with_seed else ("none", "optimal")
+    config_file = getattr(args, "config", None)
+    # a bad file is one line from the dispatcher (ConfigError), as for every command
+    config = config_to_dict(load_config(config_file)) if config_file else None
     try:
         spec = CampaignSpec(encounters=args.encounters, seed=args.seed, variant=args.variant,
-                            strategies=strategies, chunk_size=args.chunk_size, unequipped=args.unequipped)
+                            strategies=strategies, chunk_size=args.chunk_size, unequipped=args.unequipped,
+                            config=config)
         res = run_campaign(spec, args.out, executor=args.executor, scheduler=args.scheduler,
                            workers=args.workers, worst_k=args.worst)
     except (CampaignError, ValueError) as exc:
@@ -47,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     n = spec.encounters
     print(f"campaign seed {spec.seed} ({spec.variant}): {n} encounters in {res.wall_s:.1f} s "
           f"({n / max(res.wall_s, 1e-9):.1f}/s; {res.computed_chunks} chunks computed, {res.resumed_chunks} resumed)")
+    print(f"  config: {config_file if config_file else 'built-in defaults'}")
     for s, m in res.metrics.items():
         print(f"  {s}: NMAC {m['nmac_rate']['k']} (unequipped {m['nmac_unequipped']['k']}), "
               f"loss of separation {m['los_rate']['k']} (unequipped {m['los_unequipped']['k']})")

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from companion.atomic_file import write_atomic
+from companion.config import CompanionConfig, ConfigError, config_from_dict, config_to_dict
 
 #: Per-encounter outcome fields kept for every strategy (what the metrics need).
 FIELDS: dict[str, Any] = {
@@ -76,6 +77,11 @@ class CampaignSpec:
     # How the unequipped runs are made (companion.sim.eval.runner): part of the identity, so a
     # campaign never mixes chunks made both ways.
     unequipped: str = "closed-form"
+    # The companion configuration every encounter is flown with, as plain values
+    # (companion.config.config_to_dict of the whole tree, e.g. from `companion --config FILE
+    # campaign`); None: the built-in defaults. Part of the identity, so a campaign never mixes
+    # chunks flown with different settings.
+    config: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         from companion.sim.eval.runner import UNEQUIPPED_ENGINES
@@ -88,10 +94,21 @@ class CampaignSpec:
             raise CampaignError(f"--chunk-size must be >= 1, got {self.chunk_size}")
         if "none" not in self.strategies:
             raise CampaignError("the strategies must include 'none' (the unequipped baseline)")
+        if self.config is not None:
+            try:
+                self.companion_config()
+            except ConfigError as exc:
+                raise CampaignError(f"campaign config: {exc}") from None
+
+    def companion_config(self) -> CompanionConfig:
+        """The configuration the encounters are flown with (see ``config``)."""
+        return CompanionConfig() if self.config is None else config_from_dict(self.config, source="campaign config")
 
     def identity(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["strategies"] = list(self.strategies)
+        if self.config is None:
+            del d["config"]  # the defaults: the identity campaigns had before the key existed
         d["format_version"] = FORMAT_VERSION
         return d
 
@@ -108,8 +125,9 @@ def run_chunk(spec: CampaignSpec, start: int, stop: int) -> ChunkResult:
     from companion.sim.eval.runner import run_encounter
 
     cols: dict[str, dict[str, list[Any]]] = {s: {f: [] for f in FIELDS} for s in spec.strategies}
+    cfg = spec.companion_config()
     for i in range(start, stop):
-        rec = run_encounter(i, seed=spec.seed, variant=spec.variant, strategies=spec.strategies,
+        rec = run_encounter(i, seed=spec.seed, variant=spec.variant, strategies=spec.strategies, cfg=cfg,
                             unequipped=spec.unequipped)  # type: ignore[arg-type]
         for s in spec.strategies:
             run = rec["runs"][s]
@@ -137,6 +155,32 @@ def save_chunk(out: Path, spec: CampaignSpec, start: int, stop: int, result: Chu
     return path
 
 
+def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
+    """``{"a.b": leaf}`` for nested mappings (other values are leaves)."""
+    if not isinstance(d, dict):
+        return {prefix: d}
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}.{k}" if prefix else str(k)))
+    return out
+
+
+def identity_difference(here: dict[str, Any], there: Any, limit: int = 3) -> str:  # noqa: ANN401
+    """What differs between two campaign identities, for an error message: up to ``limit``
+    keys as ``key: <here> here, <there> in the checkpoint`` (a missing ``config`` is the
+    built-in defaults)."""
+    if not isinstance(there, dict):
+        return f"no campaign identity in the checkpoint: {there!r}"
+    defaults = config_to_dict(CompanionConfig())
+    a = _flat({**here, "config": here.get("config", defaults)})
+    b = _flat({**there, "config": there.get("config", defaults)})
+    diff = [k for k in sorted(a.keys() | b.keys()) if a.get(k, "(absent)") != b.get(k, "(absent)")]
+    parts = [f"{k}: {a.get(k, '(absent)')!r} here, {b.get(k, '(absent)')!r} in the checkpoint" for k in diff[:limit]]
+    if len(diff) > limit:
+        parts.append(f"and {len(diff) - limit} more")
+    return "; ".join(parts) if parts else "another chunk range"
+
+
 def load_chunk(path: Path, spec: CampaignSpec, start: int, stop: int) -> ChunkResult:
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -145,7 +189,8 @@ def load_chunk(path: Path, spec: CampaignSpec, start: int, stop: int) -> ChunkRe
     except (OSError, ValueError, KeyError) as exc:
         raise CampaignError(f"{path}: unreadable checkpoint ({exc}); delete it to recompute that chunk") from None
     if meta.get("spec") != spec.identity() or (meta.get("start"), meta.get("stop")) != (start, stop):
-        raise CampaignError(f"{path}: checkpoint of a different campaign ({meta.get('spec')}); use another --out")
+        raise CampaignError(f"{path}: checkpoint of a different campaign ({identity_difference(spec.identity(), meta.get('spec'))}); "
+                            "use another --out")
     out: ChunkResult = {s: {} for s in spec.strategies}
     for key, a in arrays.items():
         s, f = key.split("/", 1)

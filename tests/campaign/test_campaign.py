@@ -129,3 +129,39 @@ def test_runs_against_a_scheduler_address(tmp_path: Path, reference: tuple) -> N
     assert rc == 0
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert json.loads(json.dumps(metrics, default=str)) == doc["metrics"]
+
+
+CREWED = {"safety": {"crewed_volume": {"enabled": True}}}
+
+
+def test_the_campaign_flies_its_config_and_refuses_checkpoints_flown_with_another(tmp_path: Path, reference: tuple) -> None:
+    from companion.config import config_from_dict, config_to_dict
+
+    spec, metrics, cols = reference
+    assert "config" not in spec.identity()  # the defaults: checkpoints made before the key still resume
+    crewed = CampaignSpec(encounters=N, seed=3, chunk_size=2, config=config_to_dict(config_from_dict(CREWED)))
+    assert crewed.companion_config().safety.crewed_volume.enabled
+    res = run_campaign(crewed, tmp_path / "crewed", executor="loop", progress=False)
+    got = columns(tmp_path / "crewed", crewed)
+    # the light aircraft of the set judged by the 609.6 m well clear: more losses unequipped
+    assert got["none"]["los"].sum() > cols["none"]["los"].sum()
+    assert res.metrics != metrics
+    with pytest.raises(CampaignError, match=r"config\.safety\.crewed_volume\.enabled: False here, True in the checkpoint"):
+        run_campaign(spec, tmp_path / "crewed", executor="loop", progress=False)
+
+
+def test_a_bad_campaign_config_is_named() -> None:
+    with pytest.raises(CampaignError, match=r"campaign config.*safety\.radius_m"):
+        CampaignSpec(encounters=2, config={"safety": {"radius_m": -1.0}})
+
+
+def test_the_cli_campaign_uses_the_global_config_file(tmp_path: Path) -> None:
+    from companion.cli import main
+
+    cfg = tmp_path / "crewed.yaml"
+    cfg.write_text("safety:\n  crewed_volume:\n    enabled: true\n")
+    out = tmp_path / "out"
+    rc = main(["--config", str(cfg), "campaign", "--encounters", "2", "--executor", "loop", "--out", str(out)])
+    assert rc == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["spec"]["config"]["safety"]["crewed_volume"]["enabled"] is True
