@@ -18,12 +18,12 @@ from typing import Any
 
 from bench.evalpool import default_workers, pmap
 from companion.config import CompanionConfig
-from companion.sim.eval.encounters import VARIANTS
+from companion.sim.eval.encounters import STANDARD_VARIANTS, VARIANTS
 from companion.sim.eval.metrics import encounter_metrics, target_verdicts
 from companion.sim.eval.runner import STRATEGIES, run_encounter
 
 
-def run(n: int, *, variants: tuple[str, ...] = VARIANTS, strategies: tuple[str, ...] = STRATEGIES, seed: int = 1,
+def run(n: int, *, variants: tuple[str, ...] = STANDARD_VARIANTS, strategies: tuple[str, ...] = STRATEGIES, seed: int = 1,
         workers: int | None = None, quiet: bool = False, cfg: CompanionConfig | None = None,
         keep_records: bool = False) -> dict[str, Any]:
     """Fly the encounter sets and compute the metrics (a JSON-able dict)."""
@@ -173,7 +173,7 @@ def _atomic(path: Path, text: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.encounters", description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1000, help="encounters per variant (default 1000)")
-    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--variants", default=",".join(STANDARD_VARIANTS))
     ap.add_argument("--strategies", default=",".join(STRATEGIES))
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=default_workers())

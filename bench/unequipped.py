@@ -19,7 +19,7 @@ from typing import Any
 
 from bench.evalpool import default_workers, pmap
 from companion.config import CompanionConfig
-from companion.sim.eval.encounters import VARIANTS, encounter_scenario, sample_encounter
+from companion.sim.eval.encounters import STANDARD_VARIANTS, VARIANTS, encounter_scenario, sample_encounter
 from companion.sim.eval.runner import fly
 
 FLAGS = ("nmac", "los", "completed")
@@ -41,7 +41,7 @@ def compare_one(index: int, seed: int, variant: str) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--encounters", type=int, default=1000, help="encounters per variant (default 1000)")
-    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated (default all three)")
+    ap.add_argument("--variants", default=",".join(STANDARD_VARIANTS), help="comma-separated (default: straight, manoeuvring, degraded)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=default_workers())
     args = ap.parse_args(argv)

@@ -72,7 +72,8 @@ class CrewedVolumeConfig:
     """``safety.crewed_volume``: a larger well-clear volume against crewed traffic than against
     drones and obstacles (strategy ``optimal``; docs/planner.md, "Per-class volumes"). A
     cylinder; the defaults are the ASTM F3442 small-UAS well clear (2000 ft horizontally, 250 ft
-    above and below). ``safety.horizontal_margin_m`` / ``vertical_margin_m`` (sensor and
+    above and below). Crewed traffic is kept out of it and out of the main volume (their union:
+    never less room than a drone gets). ``safety.horizontal_margin_m`` / ``vertical_margin_m`` (sensor and
     altimetry error) are added to it as to the main volume. Who is crewed:
     ``planner.rules_of_air.crewed_emitter_types`` and ``unknown_is_crewed`` (whether or not the
     rules of the air are enabled); radar tracks never are. Off by default: every ADS-B intruder of

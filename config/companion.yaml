@@ -26,7 +26,7 @@ safety:
   hysteresis_s: 3.0           # a level drops only when time to entry exceeds its threshold by this
   clear_dwell_s: 3.0          # 'clear' only after this long with no threat (one alert, not many, at the volume's edge)
   crewed_volume:              # a larger well-clear volume against crewed traffic (optimal only; docs/planner.md)
-    enabled: false            # true: crewed ADS-B traffic (planner.rules_of_air.crewed_emitter_types) gets this cylinder
+    enabled: false            # true: crewed ADS-B traffic (planner.rules_of_air.crewed_emitter_types) is kept out of this cylinder too
     radius_m: 609.6           # horizontal radius: ASTM F3442 small-UAS well clear, 2000 ft
     height_m: 76.2            # half-height (above and below): 250 ft; the margins above are added to both
 

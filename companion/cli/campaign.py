@@ -17,7 +17,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--encounters", type=int, required=True, metavar="N", help="number of encounters")
     parser.add_argument("--seed", type=int, default=1, metavar="S", help="encounter-set seed (default 1)")
     parser.add_argument("--variant", default="straight", metavar="V",
-                        help="encounter variant: straight | manoeuvring | degraded (default straight)")
+                        help="encounter variant: straight | manoeuvring | degraded | well_clear (sampled around the crewed "
+                        "well-clear volume, safety.crewed_volume; default straight)")
     parser.add_argument("--with-seed", action="store_true", help="also fly the paper's seed strategy")
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="Dask scheduler address (tcp://HOST:8786); default: a local cluster on every core")

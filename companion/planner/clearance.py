@@ -609,42 +609,44 @@ def check_classes(
     extra_growth_mps: float | NDArray[np.float64] = 0.0,
     margin_horizon_s: float | None = None,
 ) -> Clearance:
-    """:func:`check` with each track against the volume of its class: track ``n`` against
-    ``volumes[volume_class[n]]`` (``volume_class`` (N,) ints in ``[0, len(volumes))``; None: all
-    class 0), e.g. the well-clear volume of crewed traffic beside the main one (see
+    """:func:`check` with each track against the volume of its class: every track against the
+    main volume ``volumes[0]``, and a track of class ``c > 0`` also against ``volumes[c]``: it
+    is kept out of the union of the two (``volume_class`` (N,) ints in ``[0, len(volumes))``;
+    None: all class 0). A class's volume adds to the main one and never takes from it, e.g. the
+    well-clear cylinder of crewed traffic (wider, but lower than a 150 m sphere; see
     ``optimal.py``, per-class volumes). ``extra_m`` must suit every volume of a class present.
 
-    Each class is one :func:`check` of its own tracks; the per-track entry times are put back
-    in track order and the per-candidate minima are the minima over the classes (each margin is
-    measured against its own track's volume, so they compare). With every track in class 0
-    this is exactly :func:`check` against ``volumes[0]``. A candidate whose plain entry within
-    ``margin_horizon_s`` comes from one class gets its stricter entries from the others as
-    well (:func:`check` alone would give its plain entries): its row minimum, what the planner
-    asks of them, is within ``margin_horizon_s`` either way."""
+    The main volume is one :func:`check` of all tracks, each further class one of its own
+    tracks; a track's entry time is the earliest of its checks and the per-candidate minima are
+    the minima over all checks (each margin is measured against the volume it was checked
+    against, so they compare). With every track in class 0 this is exactly :func:`check`
+    against ``volumes[0]``. A candidate whose plain entry within ``margin_horizon_s`` comes from
+    one check gets its stricter entries from the others as well (:func:`check` alone would give
+    its plain entries): its row minimum, what the planner asks of them, is within
+    ``margin_horizon_s`` either way."""
     if not volumes:
         raise ValueError("clearance.check_classes: at least one volume is needed")
     N = pos_ned.shape[0]
+    kw = {"extra_m": extra_m, "margin_horizon_s": margin_horizon_s}
     if volume_class is None or N == 0 or not np.any(volume_class):
-        return check(segs, pos_ned, vel_ned, volumes[0], inflate_m, extra_m=extra_m, extra_growth_mps=extra_growth_mps,
-                     margin_horizon_s=margin_horizon_s)
+        return check(segs, pos_ned, vel_ned, volumes[0], inflate_m, extra_growth_mps=extra_growth_mps, **kw)
     vc = np.asarray(volume_class)
     if vc.shape != (N,) or int(vc.min()) < 0 or int(vc.max()) >= len(volumes):
         raise ValueError(f"clearance.check_classes: volume_class must be ({N},) ints in [0, {len(volumes)})")
-    K = segs.t0_s.shape[0]
-    entry = np.full((K, N), np.inf)
-    entry_extra = np.full((K, N), np.inf)
-    min_sep = np.full(K, np.inf)
-    min_margin = np.full(K, np.inf)
+    main = check(segs, pos_ned, vel_ned, volumes[0], inflate_m, extra_growth_mps=extra_growth_mps, **kw)
+    entry = main.track_entry_s.copy()
+    entry_extra = main.track_entry_extra_s.copy()
+    min_sep = main.min_sep_m.copy()
+    min_margin = main.min_margin_m.copy()
     per_track = bool(np.ndim(extra_growth_mps))
-    for c, volume in enumerate(volumes):
+    for c in range(1, len(volumes)):
         idx = np.flatnonzero(vc == c)
         if idx.size == 0:
             continue
         growth = np.asarray(extra_growth_mps, dtype=np.float64)[idx] if per_track else extra_growth_mps
-        part = check(segs, pos_ned[idx], vel_ned[idx], volume, inflate_m[idx], extra_m=extra_m,
-                     extra_growth_mps=growth, margin_horizon_s=margin_horizon_s)
-        entry[:, idx] = part.track_entry_s
-        entry_extra[:, idx] = part.track_entry_extra_s
+        part = check(segs, pos_ned[idx], vel_ned[idx], volumes[c], inflate_m[idx], extra_growth_mps=growth, **kw)
+        entry[:, idx] = np.minimum(entry[:, idx], part.track_entry_s)
+        entry_extra[:, idx] = np.minimum(entry_extra[:, idx], part.track_entry_extra_s)
         np.minimum(min_sep, part.min_sep_m, out=min_sep)
         np.minimum(min_margin, part.min_margin_m, out=min_margin)
     return Clearance(first_entry_s=entry.min(axis=1), min_sep_m=min_sep, min_margin_m=min_margin,

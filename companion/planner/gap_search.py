@@ -118,9 +118,20 @@ def blocked_cells(lat: Lattice, field: TrackField, *, s0_m: float, speed_mps: fl
     t_hi = SLACK * t_lo + lat.ds_m / speed_mps
     speed_h = np.hypot(field.vs_mps, field.vy_mps)
     moving = (speed_h > STATIONARY_MPS) | (np.abs(field.vh_mps) > STATIONARY_MPS)
+    # A track whose inflated disc cannot reach the lattice's box at any sampled time blocks no
+    # cell: leave it out (the result is the same; traffic far off the route costs nothing).
+    # Bounds over every sample time: the track's extent plus the largest inflation, the buffer
+    # and the largest sweep widening (half the distance between samples, below).
+    t0, t1 = min(float(t_lo.min()), 0.0), float(t_hi.max())
+    sweep_max = speed_h * float((t_hi - t_lo).max()) / (2.0 * (SAMPLES - 1))
+    reach = field.rh_m + float(extra_m.max()) + inflate_m.max(axis=0) + buffer_m + sweep_max
+    s_a, s_b = field.s_m + field.vs_mps * t0, field.s_m + field.vs_mps * t1
+    y_a, y_b = field.y_m + field.vy_mps * t0, field.y_m + field.vy_mps * t1
+    near = ((np.maximum(s_a, s_b) > lat.s_m[0] - reach) & (np.minimum(s_a, s_b) < lat.s_m[-1] + reach)
+            & (np.maximum(y_a, y_b) > lat.y_m[0] - reach) & (np.minimum(y_a, y_b) < lat.y_m[-1] + reach))
     counts = np.zeros(G * L * C * (R + 1), np.int64)
     for group, k in ((~moving, 1), (moving, SAMPLES)):
-        idx = np.flatnonzero(group)
+        idx = np.flatnonzero(group & near)
         if idx.size == 0:
             continue
         frac = np.linspace(0.0, 1.0, k) if k > 1 else np.zeros(1)

@@ -341,14 +341,18 @@ class OptimalPlanner:
         self.cfg = cfg
         self.volume = SafetyVolume.from_config(cfg.safety)
         # per-class volumes (clearance.check_classes): class 0 the main volume, class 1 the
-        # well-clear volume of crewed traffic when safety.crewed_volume is enabled
+        # well-clear volume of crewed traffic when safety.crewed_volume is enabled, which a
+        # crewed track is kept out of as well as the main volume (the union)
         self.crewed_volume = SafetyVolume.crewed_from_config(cfg.safety)
         self.volumes = (self.volume,) if self.crewed_volume is None else (self.volume, self.crewed_volume)
-        # per class (index: TrackArrays.volume_class): extents and bounding radius (m), shape
-        self._class_h_m = np.array([vol.horizontal_extent_m for vol in self.volumes])
-        self._class_v_m = np.array([vol.vertical_extent_m for vol in self.volumes])
-        self._class_bound_m = np.array([vol.bounding_radius_m for vol in self.volumes])
-        self._class_sphere = np.array([vol.kind == "sphere" for vol in self.volumes])
+        # per volume: extents (m) and shape, for the gap search's blocked cells
+        self._vol_h_m = np.array([vol.horizontal_extent_m for vol in self.volumes])
+        self._vol_v_m = np.array([vol.vertical_extent_m for vol in self.volumes])
+        self._vol_sphere = np.array([vol.kind == "sphere" for vol in self.volumes])
+        # per class (index: TrackArrays.volume_class), the union with the main volume: how far it
+        # reaches horizontally, and its bounding radius (m)
+        self._class_h_m = np.maximum(self._vol_h_m, self.volume.horizontal_extent_m)
+        self._class_bound_m = np.maximum([vol.bounding_radius_m for vol in self.volumes], self.volume.bounding_radius_m)
         self.limits = VehicleLimits.from_config(cfg.vehicle)
         self.alerts = AlertState()
         self.plan: AvoidancePlan | None = None
@@ -581,19 +585,26 @@ class OptimalPlanner:
         ok_c = np.logical_and.reduceat(ok, np.cumsum([0] + n_chk[:-1]))
         return [c for c, keep in zip(out, ok_c.tolist()) if keep]
 
-    def _gap_field(self, frame: RouteFrame, ta: TrackArrays) -> TrackField:
+    def _gap_field(self, frame: RouteFrame, ta: TrackArrays) -> tuple[TrackField, NDArray[np.int64]]:
         """The tracks in the route frame for the gap search: positions, and velocities from the
-        positions now and ``GAP_VELOCITY_BASE_S`` later (so a curved route frame is followed)."""
+        positions now and ``GAP_VELOCITY_BASE_S`` later (so a curved route frame is followed);
+        and ``rows``, the index into ``ta`` of each of the field's entries. A track of a class
+        > 0 is in the field twice, with the main volume and with its class's (the union the
+        clearance check keeps it out of)."""
+        extra_rows = np.flatnonzero(ta.volume_class > 0)
+        rows = np.concatenate([np.arange(len(ta)), extra_rows])
+        vol = np.concatenate([np.zeros(len(ta), np.int64), ta.volume_class[extra_rows].astype(np.int64)])
         s_n, y_n = frame.project_many(ta.pos)
         h_n = -ta.pos[:, 2] - frame.alt_at(s_n)
         ahead = ta.pos + ta.vel * GAP_VELOCITY_BASE_S
         s_f, y_f = frame.project_many(ahead)
         h_f = -ahead[:, 2] - frame.alt_at(s_f)
-        return TrackField(
-            s_m=s_n, y_m=y_n, h_m=h_n, vs_mps=(s_f - s_n) / GAP_VELOCITY_BASE_S, vy_mps=(y_f - y_n) / GAP_VELOCITY_BASE_S,
-            vh_mps=(h_f - h_n) / GAP_VELOCITY_BASE_S, rh_m=self._class_h_m[ta.volume_class],
-            rv_m=self._class_v_m[ta.volume_class], sphere=self._class_sphere[ta.volume_class],
+        field = TrackField(
+            s_m=s_n[rows], y_m=y_n[rows], h_m=h_n[rows], vs_mps=((s_f - s_n) / GAP_VELOCITY_BASE_S)[rows],
+            vy_mps=((y_f - y_n) / GAP_VELOCITY_BASE_S)[rows], vh_mps=((h_f - h_n) / GAP_VELOCITY_BASE_S)[rows],
+            rh_m=self._vol_h_m[vol], rv_m=self._vol_v_m[vol], sphere=self._vol_sphere[vol],
         )
+        return field, rows
 
     def _gap_candidates(self, frame: RouteFrame, ta: TrackArrays, s0: float, y0: float, h0: float, v: float) -> list[_Cand]:
         """Candidates from the gap search (:mod:`gap_search`): the shortest lattice path through
@@ -628,7 +639,8 @@ class OptimalPlanner:
         plain = ta.inflate + pc.margin_m
         inflate = np.stack([plain, plain, ta.inflate, np.zeros(len(ta))])
         extra = np.stack([lasting, *np.zeros((3, lasting.shape[0]))])
-        blocked = blocked_cells(lat, self._gap_field(frame, ta), s0_m=s0, speed_mps=v, inflate_m=inflate, extra_m=extra,
+        field, rows = self._gap_field(frame, ta)
+        blocked = blocked_cells(lat, field, s0_m=s0, speed_mps=v, inflate_m=inflate[:, rows], extra_m=extra,
                                 buffer_m=GAP_BUFFER_M)
         n_layers = len(layers)
         free_all = ~blocked.reshape(blocked.shape[0] * n_layers, *blocked.shape[2:])

@@ -75,6 +75,22 @@ def test_sampled_distributions_match_the_stated_ones():
         assert all(b.t_s >= a_end - 1e-9 for a_end, b in zip(ends, e.manoeuvres[1:]))
 
 
+def test_the_well_clear_set_is_sampled_around_the_crewed_volume():
+    es = [sample_encounter(i, 5, "well_clear") for i in range(1500)]
+    hmd = np.abs([e.hmd_m for e in es])
+    vmd = np.array([e.vmd_m for e in es])
+    # uniform before the start-range rejection, which favours the larger misses (a small miss
+    # with a slow closure starts too near): mean about 1,320 m rather than 1,219 m
+    assert hmd.max() <= 4 * 609.6 and 2 * 609.6 < np.mean(hmd) < 1400
+    assert np.abs(vmd).max() <= 3 * 76.2 and abs(np.mean(vmd)) < 10
+    assert all(60 <= e.t_cpa_s <= 100 and not e.manoeuvres and e.latency_s == 0 for e in es)
+    for e in es[:300]:
+        start = np.array(e.start_ned) - np.array([0.0, 0.0, -OWN_ALT_M])
+        assert np.linalg.norm(start) >= 4 * 609.6 - 1e-9
+    # its own stream: not the straight set's draws rescaled
+    assert sample_encounter(0, 5, "well_clear").approach_deg != sample_encounter(0, 5).approach_deg
+
+
 def test_arena_obstacles_lie_in_the_corridor_outside_the_keep_outs():
     arena = load_arena()
     sc = arena_scenario(arena, 200, 0, 0)

@@ -4,8 +4,9 @@ strategy ``optimal``) beside the main volume for drones and obstacles.
 Unit tests of the configuration, the volume, the per-class clearance check (against one
 :func:`clearance.check` per class) and the gap search's per-track volume shape; closed-loop tests
 in fast time judged on the sim's ground truth: with the crewed volume on, a crewed intruder is
-never inside 609.6 m horizontally while within 76.2 m vertically (the ASTM F3442 well clear);
-a drone intruder (emitter type 14) is flown exactly as without it.
+never inside 609.6 m horizontally while within 76.2 m vertically (the ASTM F3442 well clear),
+nor inside the main 150 m sphere (a crewed track is kept out of the union); a drone intruder
+(emitter type 14) is flown exactly as without it.
 """
 
 from __future__ import annotations
@@ -89,7 +90,7 @@ MAIN = SafetyVolume(kind="sphere", radius_m=150.0)
 
 
 @pytest.mark.parametrize("seed", range(6))
-def test_check_classes_is_one_check_per_class_put_back_in_track_order(seed: int) -> None:
+def test_check_classes_keeps_a_class_1_track_out_of_the_union_with_the_main_volume(seed: int) -> None:
     rng = np.random.default_rng(900 + seed)
     segs, pos, vel, inflate = _random_problem(rng)
     N = pos.shape[0]
@@ -99,18 +100,18 @@ def test_check_classes_is_one_check_per_class_put_back_in_track_order(seed: int)
         # every track in class 0: exactly the single check
         _assert_same(clearance.check_classes(segs, pos, vel, (MAIN, CREWED), np.zeros(N, np.int8), inflate, **opts),
                      clearance.check(segs, pos, vel, MAIN, inflate, **opts))
-        K = segs.t0_s.shape[0]
-        first = np.full(K, np.inf)
-        for c, vol in enumerate((MAIN, CREWED)):
-            idx = np.flatnonzero(cls == c)
-            if idx.size == 0:
-                continue
-            part = clearance.check(segs, pos[idx], vel[idx], vol, inflate[idx], **opts)
-            assert np.array_equal(got.track_entry_s[:, idx], part.track_entry_s)
-            assert np.array_equal(got.track_entry_extra_s[:, idx], part.track_entry_extra_s)
-            assert np.all(got.min_margin_m <= part.min_margin_m)
-            first = np.minimum(first, part.first_entry_s)
-        assert np.array_equal(got.first_entry_s, first)
+        main = clearance.check(segs, pos, vel, MAIN, inflate, **opts)
+        idx = np.flatnonzero(cls == 1)
+        want = main.track_entry_s.copy()
+        want_x = main.track_entry_extra_s.copy()
+        if idx.size:
+            part = clearance.check(segs, pos[idx], vel[idx], CREWED, inflate[idx], **opts)
+            want[:, idx] = np.minimum(want[:, idx], part.track_entry_s)
+            want_x[:, idx] = np.minimum(want_x[:, idx], part.track_entry_extra_s)
+            assert np.all(got.min_margin_m <= np.minimum(main.min_margin_m, part.min_margin_m))
+        assert np.array_equal(got.track_entry_s, want)
+        assert np.array_equal(got.track_entry_extra_s, want_x)
+        assert np.array_equal(got.first_entry_s, want.min(axis=1, initial=np.inf))
 
 
 def test_check_classes_takes_per_track_growth_by_class_and_rejects_bad_classes() -> None:
@@ -121,16 +122,25 @@ def test_check_classes_takes_per_track_growth_by_class_and_rejects_bad_classes()
     N = pos.shape[0]
     cls = np.arange(N) % 2
     growth = rng.uniform(0.0, 3.0, N)
-    got = clearance.check_classes(segs, pos, vel, (MAIN, CREWED), cls, inflate, extra_m=10.0, extra_growth_mps=growth,
-                                  margin_horizon_s=60.0)
+    kw = {"extra_m": 10.0, "margin_horizon_s": 60.0}
+    got = clearance.check_classes(segs, pos, vel, (MAIN, CREWED), cls, inflate, extra_growth_mps=growth, **kw)
     idx = np.flatnonzero(cls == 1)
-    part = clearance.check(segs, pos[idx], vel[idx], CREWED, inflate[idx], extra_m=10.0, extra_growth_mps=growth[idx],
-                           margin_horizon_s=60.0)
-    assert np.array_equal(got.track_entry_extra_s[:, idx], part.track_entry_extra_s)
+    main = clearance.check(segs, pos, vel, MAIN, inflate, extra_growth_mps=growth, **kw)
+    part = clearance.check(segs, pos[idx], vel[idx], CREWED, inflate[idx], extra_growth_mps=growth[idx], **kw)
+    assert np.array_equal(got.track_entry_extra_s[:, idx],
+                          np.minimum(main.track_entry_extra_s[:, idx], part.track_entry_extra_s))
     with pytest.raises(ValueError, match="volume_class"):
         clearance.check_classes(segs, pos, vel, (MAIN, CREWED), np.full(N, 2), inflate)
     with pytest.raises(ValueError, match="at least one volume"):
         clearance.check_classes(segs, pos, vel, (), None, inflate)
+
+
+def test_a_crewed_track_above_the_cylinder_but_inside_the_main_sphere_is_still_a_conflict() -> None:
+    # a crewed aircraft 100 m above our level, head-on along our track: over the cylinder's
+    # 76.2 m half-height, inside the 150 m sphere. The crewed volume adds to the main one.
+    ts = _typed(tracks([[2000, 0, 200]], [[-20, 0, 0]]), [LIGHT])
+    for cfg in (OFF, ON):
+        assert make_planner(cfg, "optimal").decide(now=0.0, own=own(), tracks=ts, route=north_route()).action == "avoid"
 
 
 def test_a_crewed_track_outside_the_main_volume_but_inside_the_well_clear_one_is_a_conflict() -> None:
@@ -168,6 +178,32 @@ def test_gap_search_blocks_each_track_with_its_own_volume_shape() -> None:
     assert cylinder_only[0].sum() > sphere_only[0].sum() > 0
     # 60 m up: inside the cylinder's 76.2 m half-height at its full radius
     assert cylinder_only[1].sum() == cylinder_only[0].sum()
+
+
+def test_gap_search_tracks_that_cannot_reach_the_lattice_change_nothing() -> None:
+    # the far-traffic screen in blocked_cells: the same cells with and without tracks that stay
+    # kilometres off the lattice, including one that moves towards it but not far enough
+    lat = Lattice.build(s0_m=0.0, y0_m=0.0, h0_m=0.0, layers_h_m=(0.0,), s_end_m=2000.0, ds_m=50.0, dy_m=25.0,
+                        half_width_m=1000.0, climb_gradient=0.2, descent_gradient=0.16)
+
+    def field(rows: list[tuple[float, float, float, float]]) -> TrackField:
+        a = np.array(rows, float)
+        n = a.shape[0]
+        z = np.zeros(n)
+        return TrackField(s_m=a[:, 0], y_m=a[:, 1], h_m=z, vs_mps=a[:, 2], vy_mps=a[:, 3], vh_mps=z,
+                          rh_m=np.full(n, 609.6), rv_m=np.full(n, 76.2), sphere=False)
+
+    near = [(800.0, 100.0, 0.0, 0.0), (1500.0, -900.0, -10.0, 15.0)]
+    far = [(800.0, 9000.0, 0.0, -20.0), (-8000.0, 0.0, 5.0, 0.0), (20000.0, 20000.0, 0.0, 0.0)]
+
+    def blocked(rows: list) -> np.ndarray:  # noqa: ANN001
+        n = len(rows)
+        return blocked_cells(lat, field(rows), s0_m=0.0, speed_mps=20.0, inflate_m=np.full((2, n), 20.0),
+                             extra_m=np.stack([np.full(lat.s_m.size, 30.0), np.zeros(lat.s_m.size)]), buffer_m=12.5)
+
+    got = blocked(near + far)
+    assert np.array_equal(got, blocked(near)) and got.any()
+    assert not blocked(far).any()
 
 
 # ------------------------------------------------------------------------------ closed loop
@@ -209,6 +245,7 @@ def test_a_crewed_intruder_is_kept_well_clear(geometry: str) -> None:
     res = _fly(sc(LIGHT), ON)
     s = res.summary
     assert _gated_h_m(res) >= WELL_CLEAR_H_M, f"{_gated_h_m(res):.1f} m horizontally within {WELL_CLEAR_V_M} m vertically"
+    assert s["min_distance_m"] >= OFF.safety.radius_m  # and out of the main sphere: the union
     assert s["completed"]
     avoids = sum(1 for _, d in res.decisions if d.action == "avoid")
     restores = sum(1 for _, d in res.decisions if d.action == "restore")
@@ -225,7 +262,7 @@ def _summary(ca: dict[str, tuple[float, float, float]], gated: dict[float, dict[
             "gated_closest_approach": [{"vertical_gate_m": g, "horizontal_m": hm} for g, hm in gated.items()]}
 
 
-def test_a_crewed_intruder_is_judged_by_the_well_clear_volume_and_a_drone_by_rs() -> None:
+def test_a_crewed_intruder_is_judged_by_the_union_with_the_well_clear_volume_and_a_drone_by_rs() -> None:
     from types import SimpleNamespace
 
     from companion.sim.eval.runner import NMAC_V_M, crewed_track_ids, outcome
@@ -237,10 +274,14 @@ def test_a_crewed_intruder_is_judged_by_the_well_clear_volume_and_a_drone_by_rs(
     ca = {"1": (400.0, 400.0, 0.0)}
     gated = {NMAC_V_M: {"1": 400.0}, WELL_CLEAR_V_M: {"1": 400.0}}
     assert out(ca, gated, {"1"}) and not out(ca, gated, set())
-    # 100 m above at 100 m horizontally: outside the cylinder's half-height, inside the 150 m sphere
+    # 100 m above at 100 m horizontally: outside the cylinder's half-height, inside the 150 m
+    # sphere: a loss for both (a crewed intruder is kept out of the union)
     ca = {"1": (141.4, 100.0, 100.0)}
     gated = {NMAC_V_M: {"1": None}, WELL_CLEAR_V_M: {"1": None}}
-    assert not out(ca, gated, {"1"}) and out(ca, gated, set())
+    assert out(ca, gated, {"1"}) and out(ca, gated, set())
+    # 100 m above at 200 m horizontally: outside both
+    ca = {"1": (223.6, 200.0, 100.0)}
+    assert not out(ca, gated, {"1"}) and not out(ca, gated, set())
     # two intruders: a drone inside RS is a loss whichever the crewed one does
     ca = {"1": (700.0, 700.0, 0.0), "2": (120.0, 120.0, 0.0)}
     gated = {NMAC_V_M: {"1": 700.0, "2": 120.0}, WELL_CLEAR_V_M: {"1": 700.0, "2": 120.0}}

@@ -35,6 +35,12 @@ Variants:
 - ``degraded``: straight intruders, surveillance with 15 m (1-sigma, per horizontal axis)
   position noise, 7.5 m altitude noise, a report latency of U[1, 2] s (stale positions stamped
   on arrival, see ``sim_vehicle.traffic``) and 20 % dropouts.
+- ``well_clear``: as ``straight``, sampled around the crewed well-clear volume
+  (``safety.crewed_volume``, 609.6 m x 76.2 m) instead of the 150 m one: time to CPA U[60, 100] s,
+  horizontal miss U[0, 2438.4] m (0 to 4 radii), vertical miss U[-228.6, 228.6] m (3 half-heights),
+  starts at least 2438.4 m away (the rejection of nearer starts favours the larger misses: mean
+  |miss| about 1,320 m rather than 1,219 m). The set that judges the crewed volume (fly it with
+  the volume on); the light aircraft intruder is crewed.
 
 Every draw comes from ``numpy.random.default_rng([seed, variant code, index])``: encounter
 ``index`` is the same whatever process or worker flies it.
@@ -50,9 +56,12 @@ import numpy as np
 
 from sim_vehicle.scenario import Scenario, scenario_from_dict
 
-Variant = Literal["straight", "manoeuvring", "degraded"]
-VARIANTS: tuple[str, ...] = ("straight", "manoeuvring", "degraded")
-_VARIANT_CODE = {"straight": 0, "manoeuvring": 1, "degraded": 2}
+Variant = Literal["straight", "manoeuvring", "degraded", "well_clear"]
+VARIANTS: tuple[str, ...] = ("straight", "manoeuvring", "degraded", "well_clear")
+#: The sets the evaluation reports by default (``well_clear`` is for the crewed volume).
+STANDARD_VARIANTS: tuple[str, ...] = ("straight", "manoeuvring", "degraded")
+_VARIANT_CODE = {"straight": 0, "manoeuvring": 1, "degraded": 2, "well_clear": 3}
+
 
 ORIGIN = {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_amsl_m": 488.0}
 OWN_ALT_M = 150.0
@@ -64,6 +73,21 @@ OWN_VEHICLE: dict[str, Any] = {
     "type": "fixed_wing", "cruise_speed_mps": OWN_SPEED_MPS, "min_speed_mps": 14.0, "max_speed_mps": 30.0,
     "max_bank_deg": 35.0, "max_climb_mps": 5.0, "max_descent_mps": 4.0,
 }
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Geometry:
+    """The CPA distributions of a set (see the module doc): ``t_cpa_s`` and the largest
+    horizontal and vertical misses (uniform), and the smallest start range (metres)."""
+
+    t_cpa_s: tuple[float, float]
+    hmd_max_m: float
+    vmd_max_m: float
+    min_start_m: float
+
+
+_GEOMETRY = _Geometry(t_cpa_s=(40.0, 70.0), hmd_max_m=600.0, vmd_max_m=90.0, min_start_m=MIN_START_RANGE_M)
+_WELL_CLEAR_GEOMETRY = _Geometry(t_cpa_s=(60.0, 100.0), hmd_max_m=4 * 609.6, vmd_max_m=3 * 76.2, min_start_m=4 * 609.6)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -114,10 +138,11 @@ def sample_encounter(index: int, seed: int = 1, variant: str = "straight") -> En
     if index < 0:
         raise ValueError(f"encounter index must be >= 0, got {index}")
     rng = np.random.default_rng([int(seed), _VARIANT_CODE[variant], int(index)])
+    geo = _WELL_CLEAR_GEOMETRY if variant == "well_clear" else _GEOMETRY
     for _ in range(1000):
-        t_cpa = rng.uniform(40.0, 70.0)
-        hmd = rng.uniform(0.0, 600.0) * (1.0 if rng.random() < 0.5 else -1.0)
-        vmd = rng.uniform(-90.0, 90.0)
+        t_cpa = rng.uniform(*geo.t_cpa_s)
+        hmd = rng.uniform(0.0, geo.hmd_max_m) * (1.0 if rng.random() < 0.5 else -1.0)
+        vmd = rng.uniform(-geo.vmd_max_m, geo.vmd_max_m)
         approach = rng.uniform(0.0, 360.0)
         speed = rng.uniform(15.0, 40.0)
         vz = 0.0 if rng.random() < 0.5 else rng.uniform(-3.0, 3.0)
@@ -132,7 +157,7 @@ def sample_encounter(index: int, seed: int = 1, variant: str = "straight") -> En
         intr_cpa = own_cpa + hmd * perp
         start_h = intr_cpa - vi * t_cpa
         start_alt = OWN_ALT_M + vmd - vz * t_cpa
-        if math.hypot(float(start_h[0]), float(start_h[1]), start_alt - OWN_ALT_M) < MIN_START_RANGE_M:
+        if math.hypot(float(start_h[0]), float(start_h[1]), start_alt - OWN_ALT_M) < geo.min_start_m:
             continue
         break
     else:  # pragma: no cover - the acceptance probability is far above 1e-300
@@ -196,4 +221,4 @@ def encounter_scenario(enc: Encounter) -> Scenario:
     return scenario_from_dict(data, source=data["name"])
 
 
-__all__ = ["Encounter", "IntruderManoeuvre", "VARIANTS", "encounter_scenario", "sample_encounter"]
+__all__ = ["Encounter", "IntruderManoeuvre", "STANDARD_VARIANTS", "VARIANTS", "encounter_scenario", "sample_encounter"]

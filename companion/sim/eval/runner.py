@@ -6,8 +6,8 @@ An outcome is a small JSON-able dict (so that it crosses process boundaries chea
 ``min_v_m`` (components at that minimum), ``nmac`` (the NMAC cylinder, 152.4 m horizontal and
 30.5 m vertical, was penetrated at some step), ``los`` (the configured safety volume was
 penetrated: sphere of RS, or cylinder RS x ``height_m``; with ``safety.crewed_volume`` enabled,
-a crewed intruder is judged by the well-clear cylinder instead, ``radius_m`` x ``height_m``
-without the margins, as the main volume is), ``manoeuvres`` (manoeuvre events),
+a crewed intruder also by the well-clear cylinder, ``radius_m`` x ``height_m`` without the
+margins, as the main volume is: the union the planner keeps it out of), ``manoeuvres`` (manoeuvre events),
 ``alerts`` (threat events), ``flicker`` (alerts raised again after a ``clear``),
 ``reversals`` (consecutive manoeuvres of opposite sense: left<->right or up<->down),
 ``path_length_m``, ``nominal_path_length_m``, ``max_dev_m`` (largest horizontal distance from the
@@ -83,7 +83,8 @@ def _lost_separation(s: dict[str, Any], cfg: CompanionConfig, crewed_ids: frozen
         main = {k: c["distance_m"] for k, c in s["closest_approach"].items()}
     else:
         main = _gated_per_track(s, cfg.safety.height_m)
-    return any(well_clear.get(k, float("inf")) < cv.radius_m if k in crewed_ids else d < rs for k, d in main.items())
+    # a crewed intruder is kept out of the main volume and the well-clear cylinder (their union)
+    return any(d < rs or (k in crewed_ids and well_clear.get(k, float("inf")) < cv.radius_m) for k, d in main.items())
 
 
 def event_counts(events: Iterable[dict[str, Any]]) -> dict[str, int]:
