@@ -9,12 +9,10 @@ from numpy.typing import NDArray
 
 from companion.core.detection import AlertState, Conflicts, SafetyVolume, closest_approach
 from companion.core.model import OwnState, ThreatLevel, Waypoint
-from companion.config import RulesOfAirConfig
 from companion.core.tracking import STATIONARY_MIN_UPDATES
 from companion.planner import AvoidancePlan, RouteContext, ThreatInfo
 from companion.planner.clearance import Clearance, check
 from companion.planner.route import waypoints_ned
-from companion.planner.rules_of_air import is_crewed
 from companion.planner.trajectory import Segments, VehicleLimits, build_segments
 
 MAX_TAIL_WAYPOINTS = 6  # route waypoints after the rejoin included in a checked trajectory
@@ -98,7 +96,7 @@ class TrackArrays:
     """The planner's view of a ``TrackSet``: arrays plus the inflation per track."""
 
     def __init__(self, tracks, sigma_factor: float, keep: NDArray[np.bool_] | None = None, *,  # noqa: ANN001
-                 radar_alpha: float = 0.5, crewed: RulesOfAirConfig | None = None) -> None:
+                 radar_alpha: float = 0.5, crewed: NDArray[np.bool_] | None = None) -> None:
         sel = slice(None) if keep is None else keep
         self.ids = np.asarray(tracks.ids)[sel]
         self.is_radar = np.asarray(tracks.is_radar)[sel]
@@ -128,11 +126,11 @@ class TrackArrays:
         # ADS-B and radar id spaces are separate: one key per (id, sensor)
         self.keys = self.ids.astype(np.int64) * 2 + self.is_radar.astype(np.int64)
         # the safety volume each track is checked against (clearance.check_classes): 0 the main
-        # one, 1 the crewed well-clear volume for the tracks ``crewed`` classifies as crewed
-        # (None: every track class 0)
+        # one, 1 also the crewed well-clear volume, for the tracks ``crewed`` marks ((n,) over
+        # ``tracks``, selected by ``keep`` like the rest; None: every track class 0)
         self.volume_class = np.zeros(self.ids.shape[0], np.int8)
-        if crewed is not None and self.ids.shape[0]:
-            self.volume_class[is_crewed(self.emitter_type, self.is_radar, crewed)] = 1
+        if crewed is not None:
+            self.volume_class[np.asarray(crewed, bool)[sel]] = 1
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])

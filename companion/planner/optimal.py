@@ -70,10 +70,11 @@ between 2 and 3: (1, 2, c, 3, 4), (1, 2, c, 3), ... -- a preference among equall
 candidates; without crewed threats the order above is unchanged. The gap search (second stage)
 runs when no first-stage candidate meets 1, 2 and 3.
 
-Per-class volumes (``safety.crewed_volume``): when enabled, every check above runs each crewed
-track against the well-clear cylinder and every other track against the main volume
-(:func:`clearance.check_classes`, :attr:`TrackArrays.volume_class`), and against a crewed threat
-the fixed family gets offsets sized by the cylinder (:data:`CREWED_MULTIPLES`). Without crewed
+Per-class volumes (``safety.crewed_volume``): when enabled, every check above keeps each crewed
+track out of the union of the well-clear cylinder and the main volume, and every other track
+out of the main volume (:func:`clearance.check_classes`, :attr:`TrackArrays.volume_class`); the
+gap search blocks a crewed track's cells with both volumes, and against a crewed threat the
+fixed family gets offsets sized by the cylinder (:data:`CREWED_MULTIPLES`). Without crewed
 tracks in view the decisions are those of the main volume alone.
 
 Cost (metres) =
@@ -873,15 +874,15 @@ class OptimalPlanner:
         sig_reach = pc.margin_m + (pc.sigma_factor * float(sig.max()) if sig.size else 0.0)
         reach_speed = max(v_now, self.limits.max_speed_mps)
         keep_mask = prefilter(own, tracks, self.volume.bounding_radius_m + sig_reach, self.encounter_horizon_s, reach_speed)
+        crewed = None  # (n,) over tracks: which get the crewed volume as well (classified once)
         if self.crewed_volume is not None and sig.size:
-            # crewed traffic is kept out to the reach of its larger volume (the others exactly as
-            # without per-class volumes)
             crewed = is_crewed(tracks.emitter_type, tracks.is_radar, pc.rules_of_air)
             if crewed.any():
+                # crewed traffic is kept out to the reach of its larger volume (the others exactly
+                # as without per-class volumes)
                 keep_mask |= crewed & prefilter(own, tracks, self.crewed_volume.bounding_radius_m + sig_reach,
                                                 self.encounter_horizon_s, reach_speed)
-        ta = TrackArrays(tracks, pc.sigma_factor, keep_mask, radar_alpha=self.cfg.tracking.radar_alpha,
-                         crewed=pc.rules_of_air if self.crewed_volume is not None else None)
+        ta = TrackArrays(tracks, pc.sigma_factor, keep_mask, radar_alpha=self.cfg.tracking.radar_alpha, crewed=crewed)
         frame = RouteFrame(route)
         s0, y0 = frame.project(own.pos_ned)
         h0 = own.alt_m - float(frame.alt_at(s0))

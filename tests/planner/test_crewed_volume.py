@@ -80,7 +80,11 @@ def _typed(ts: TrackSet, emitter: list[int]) -> TrackSet:
 
 def test_track_arrays_put_crewed_adsb_traffic_in_class_1() -> None:
     ts = _typed(tracks([[1000, 0, 100], [2000, 0, 100], [3000, 0, 100]], [[-20, 0, 0]] * 3), [LIGHT, UAV, LIGHT])
-    assert TrackArrays(ts, 2.0, crewed=RulesOfAirConfig()).volume_class.tolist() == [1, 0, 1]
+    crewed = is_crewed(ts.emitter_type, ts.is_radar, RulesOfAirConfig())
+    assert TrackArrays(ts, 2.0, crewed=crewed).volume_class.tolist() == [1, 0, 1]
+    # selected with the tracks the pre-filter keeps
+    keep = np.array([False, True, True])
+    assert TrackArrays(ts, 2.0, keep, crewed=crewed).volume_class.tolist() == [0, 1]
     assert TrackArrays(ts, 2.0).volume_class.tolist() == [0, 0, 0]  # no crewed volume: one class
 
 

@@ -39,11 +39,7 @@ _SENSE = {"left": ("lat", -1), "right": ("lat", 1), "up": ("vert", 1), "down": (
 
 def _gated(summary: dict[str, Any], gate_m: float) -> float:
     """Smallest horizontal distance to any target while within ``gate_m`` vertically (inf if never)."""
-    for g in summary.get("gated_closest_approach", ()):
-        if abs(g["vertical_gate_m"] - gate_m) < 1e-9:
-            vals = [v for v in g["horizontal_m"].values() if v is not None]
-            return min(vals) if vals else float("inf")
-    raise KeyError(f"no gated closest approach for {gate_m} m in the summary")
+    return min(_gated_per_track(summary, gate_m).values(), default=float("inf"))
 
 
 def _gated_per_track(summary: dict[str, Any], gate_m: float) -> dict[str, float]:
