@@ -205,6 +205,12 @@ class PlannerConfig:
     # applies to every plan, to keeping and restoring one, and to the threat report (a traffic
     # advisory without a manoeuvre). alert_margin_m >= margin_m is the trigger of margin_m.
     alert_margin_m: float = 0.0
+    # ... and, for moving ADS-B traffic judged by the main volume, only once that entry is this
+    # close in time (seconds; null: safety.lookahead_s, the trigger before this key). Further out
+    # the conflict is a traffic advisory: waiting lets a manoeuvring intruder show where it is
+    # going. Radar tracks, stationary tracks and crewed traffic under safety.crewed_volume (a
+    # wider volume needs the longer manoeuvre) trigger within the whole look-ahead.
+    manoeuvre_within_s: float | None = 35.0
     sigma_factor: float = 2.0  # the volume is inflated by this many track 1-sigma uncertainties
     commit_extra_m: float = 20.0  # a new plan must clear a volume inflated this much more (margin hysteresis)...
     commit_growth_mps: float = 1.0  # ... plus this much per second of prediction (track velocity error)
@@ -237,6 +243,8 @@ class PlannerConfig:
         _check(self.margin_m >= 0 and math.isfinite(self.margin_m), "margin_m", f"must be a finite number >= 0, got {self.margin_m}")
         _check(self.alert_margin_m >= 0 and math.isfinite(self.alert_margin_m), "alert_margin_m",
                f"must be a finite number >= 0, got {self.alert_margin_m}")
+        _check(self.manoeuvre_within_s is None or (self.manoeuvre_within_s > 0 and math.isfinite(self.manoeuvre_within_s)),
+               "manoeuvre_within_s", f"must be a finite number > 0 (or null: the look-ahead), got {self.manoeuvre_within_s}")
         _check(
             self.sigma_factor >= 0 and math.isfinite(self.sigma_factor),
             "sigma_factor",

@@ -53,6 +53,9 @@ planner:
   margin_m: 30.0              # path-following allowance added to RS in planned clearances (and the seed's offset)
   alert_margin_m: 0.0         # optimal manoeuvres only when the route enters RS + sigma_factor*sigma + this
                               #   (a pass between that and margin_m is a traffic advisory, no manoeuvre)
+  manoeuvre_within_s: 35.0    # ...and, for moving ADS-B traffic, only once that entry is this close
+                              #   (an advisory before; null: the whole look-ahead; radar tracks,
+                              #   obstacles and crewed traffic under safety.crewed_volume keep it)
   sigma_factor: 2.0           # the safety volume is inflated by this many track 1-sigma uncertainties
   commit_extra_m: 20.0        # a new plan must clear a volume inflated this much more (margin hysteresis)...
   commit_growth_mps: 1.0      # ...plus this much per second of prediction (track velocity error)

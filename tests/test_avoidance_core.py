@@ -36,11 +36,13 @@ def core() -> AvoidanceCore:
     return c
 
 
-def first_change(c: AvoidanceCore, t0: float = 0.0):  # noqa: ANN201
+def first_change(c: AvoidanceCore, t0: float = 0.0, events: list | None = None):  # noqa: ANN201
     for k in range(60):
         t = t0 + 0.5 * k
         c.on_report(intruder(t), t, own_at(t))
         r = c.cycle(t, own_at(t), vehicle_current_seq=2)
+        if events is not None:
+            events.extend(r.events)
         if r.change is not None:
             return t, r
     raise AssertionError("no avoidance requested")
@@ -48,15 +50,22 @@ def first_change(c: AvoidanceCore, t0: float = 0.0):  # noqa: ANN201
 
 def test_head_on_threat_asks_for_a_spliced_avoidance_mission() -> None:
     c = core()
-    t, r = first_change(c)
+    events: list = []
+    t, r = first_change(c, events=events)
     assert r.change.kind == "avoid"
     items = r.change.items
     assert items[0].seq == 0 and items[0].frame == 0  # ArduPilot home kept at seq 0
     assert [i.seq for i in items] == list(range(len(items)))
     assert len(items) > len(operator_mission())
     assert r.change.current_seq == 2  # the first inserted item
-    kinds = [e["type"] for e in r.events]
-    assert "threat" in kinds and "manoeuvre" in kinds
+    assert "manoeuvre" in [e["type"] for e in r.events]
+    # the threat was reported first, as an advisory, and the manoeuvre came once the volume was
+    # within planner.manoeuvre_within_s (35 s; the intruder closes at 60 m/s from 3 km)
+    kinds = [e["type"] for e in events]
+    assert kinds.index("threat") < kinds.index("manoeuvre")
+    t_threat = next(e["t_s"] for e in events if e["type"] == "threat")
+    assert t_threat < t - 5.0
+    assert (3000.0 - 60.0 * t - 150.0) / 60.0 <= 35.5
     assert c.active is None  # nothing is active until the harness says it was applied
 
 

@@ -15,7 +15,11 @@ flies, so the trigger needs the tracks' uncertainty but no path-following allowa
 track with fewer than three reports, whose velocity rests on two positions, gets ``margin_m``
 instead). A
 predicted pass between the two is a traffic advisory without a manoeuvre, which is most of what
-the nuisance rate counted. No entry, or no plan and no alert: action ``none``. Plans, and
+the nuisance rate counted. For moving ADS-B traffic judged by the main volume the alert must
+also come within ``planner.manoeuvre_within_s`` (35 s) rather than ``H``: an advisory first, a
+manoeuvre at about the corrective level, by when a turning or climbing intruder has shown it
+(radar tracks, obstacles and crewed traffic under ``safety.crewed_volume`` keep ``H``). No
+entry, or no plan and no alert: action ``none``. Plans, and
 keeping and restoring them, use ``margin_m`` throughout.
 
 **Candidates** (all in one vectorised check, ``(K candidates, S segments, N tracks)``):
@@ -957,17 +961,26 @@ class OptimalPlanner:
     def _route_alerts(self, segs: Segments, ta: TrackArrays) -> bool:
         """Whether the nominal trajectory (row 0 of ``segs``, already known to enter the volume
         inflated by ``margin_m``) enters, within ``H``, the smaller *alert* volume: inflated by
-        the tracks' uncertainty plus ``planner.alert_margin_m`` only. A predicted pass between
-        the two is a traffic advisory (reported as a threat) but no manoeuvre."""
+        the tracks' uncertainty plus ``planner.alert_margin_m`` only -- and, for a moving ADS-B
+        track judged by the main volume, within ``planner.manoeuvre_within_s`` rather than ``H``.
+        A predicted pass outside either is a traffic advisory (reported as a threat) but no
+        manoeuvre."""
         pc = self.cfg.planner
-        if pc.alert_margin_m >= pc.margin_m:
+        within = self.horizon_s if pc.manoeuvre_within_s is None else min(self.horizon_s, pc.manoeuvre_within_s)
+        if pc.alert_margin_m >= pc.margin_m and within >= self.horizon_s:
             return True
         # A young radar track (fewer than three reports) has a velocity from two positions whose
         # error (sqrt(2) sigma / dt per axis) the sigma term does not cover: its alert uses the
         # plan's margin, so a pop-up is avoided at its second report, not its third.
         allowance = np.where(ta.young, pc.margin_m, pc.alert_margin_m)
         clr = self._clearance(segs.take(np.zeros(1, np.int64)), ta, ta.inflate + allowance)
-        return bool(clr.first_entry_s[0] <= self.horizon_s)
+        if within >= self.horizon_s:
+            return bool(clr.first_entry_s[0] <= self.horizon_s)
+        # waiting buys information only about traffic that reports its own velocity and may
+        # manoeuvre; a radar track (noisy, perhaps a pop-up), an obstacle, or a crewed aircraft
+        # kept out of the wider cylinder (a longer manoeuvre) is acted on within the look-ahead
+        limit = np.where(ta.is_radar | ta.stationary | (ta.volume_class != 0), self.horizon_s, within)
+        return bool((clr.track_entry_s[0] <= limit).any())
 
     def _remaining_plan(self) -> AvoidancePlan | None:
         if self.plan is None:

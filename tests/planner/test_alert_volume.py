@@ -95,3 +95,112 @@ def test_a_young_radar_track_alerts_on_the_planning_margin() -> None:
     assert decide(CFG, with_updates(slow(False), 2)).action == "none"
     # a hand-built track set does not count reports: taken as settled
     assert decide(CFG, slow(True)).action == "none"
+
+
+# ------------------------------------------------- planner.manoeuvre_within_s: an advisory first
+WITHIN = CFG.planner.manoeuvre_within_s
+LIGHT, UAV = 1, 14
+
+
+def with_within(s: float | None, base: CompanionConfig = CFG) -> CompanionConfig:
+    return dataclasses.replace(base, planner=dataclasses.replace(base.planner, manoeuvre_within_s=s))
+
+
+def head_on_at(range_m: float, **kw):  # noqa: ANN003, ANN201
+    # closing at 60 m/s (we fly 20 north, it 40 south): enters the 150 m sphere (range - 150) / 60 s ahead
+    return tracks([[range_m, 0, 100]], [[-40, 0, 0]], **kw)
+
+
+def test_the_default_manoeuvre_time_is_the_corrective_level() -> None:
+    assert WITHIN == CFG.safety.corrective_s == 35.0 < CFG.safety.lookahead_s
+
+
+def test_a_moving_adsb_conflict_beyond_the_manoeuvre_time_is_an_advisory() -> None:
+    far = head_on_at(2800.0)  # enters in 44 s: inside the look-ahead, beyond 35 s
+    d = decide(CFG, far)
+    assert d.action == "none" and d.plan is None
+    assert [t.track_id for t in d.threats] == [1]  # reported: a traffic advisory
+    assert d.level.name == "ADVISORY"
+    # the whole look-ahead (the trigger before the key) manoeuvres for it at once
+    assert decide(with_within(None), far).action == "avoid"
+    # and once it is within 35 s it is a manoeuvre with the default too
+    near = decide(CFG, head_on_at(2000.0))  # 31 s
+    assert near.action == "avoid" and near.plan.feasible
+
+
+@pytest.mark.parametrize("within_s", [60.0, 120.0])
+def test_a_manoeuvre_time_at_or_past_the_look_ahead_is_the_old_trigger(within_s: float) -> None:
+    for trk in (head_on_at(2800.0), head_on_at(3700.0), tracks([[1000, 165, 100]], sigma_m=10.0)):
+        a = decide(with_within(within_s), trk)
+        b = decide(with_within(None), trk)
+        assert (a.action, a.plan) == (b.action, b.plan)
+
+
+def test_radar_tracks_and_obstacles_still_trigger_within_the_look_ahead() -> None:
+    # a radar mover (no reported velocity, perhaps a pop-up) 44 s out, settled or young
+    radar = head_on_at(2800.0, radar=True)
+    assert decide(CFG, radar).action == "avoid"
+    assert decide(CFG, with_updates(radar, 2)).action == "avoid"
+    # an obstacle on the route 44 s ahead at our 20 m/s: it will not turn away
+    assert decide(CFG, tracks([[1030, 0, 100]])).action == "avoid"
+
+
+def test_crewed_traffic_under_the_crewed_volume_triggers_within_the_look_ahead() -> None:
+    # a LIGHT aircraft head-on, 3,300 m out: its 609.6 m cylinder is entered in 45 s, so with
+    # safety.crewed_volume on it is avoided now (the wider detour needs the time); the same
+    # aircraft reporting itself as a drone is judged by the main volume (52 s): an advisory
+    on = config_from_dict({"safety": {"crewed_volume": {"enabled": True}}})
+    trk = head_on_at(3300.0)
+    crewed = dataclasses.replace(trk, emitter_type=np.array([LIGHT], np.int16))
+    drone = dataclasses.replace(trk, emitter_type=np.array([UAV], np.int16))
+    assert decide(on, crewed).action == "avoid"
+    assert decide(on, drone).action == "none"
+    # with the crewed volume off a crewed aircraft is judged by the main volume like any other
+    assert decide(CFG, crewed).action == "none"
+
+
+@pytest.mark.parametrize("value", [0.0, -5.0, float("inf"), float("nan")])
+def test_a_bad_manoeuvre_time_is_named(value: float) -> None:
+    with pytest.raises(ConfigError, match="planner.manoeuvre_within_s"):
+        config_from_dict({"planner": {"manoeuvre_within_s": value}})
+
+
+def test_a_null_manoeuvre_time_is_the_whole_look_ahead() -> None:
+    assert config_from_dict({"planner": {"manoeuvre_within_s": None}}).planner.manoeuvre_within_s is None
+
+
+def _crossing_that_turns_away(turn: bool) -> dict:
+    from geometries import base, mover
+
+    # from the right on a collision course (we meet at 1,000 m north after 50 s; the volume is
+    # entered 47 s ahead), then at 5 s it turns 90 degrees right over 30 s and flies north
+    # 1,000 m east of our track: unequipped, nothing comes near
+    it = mover(1, 1000, 2000, 100, 0, -40)
+    if turn:
+        it["manoeuvres"] = [{"t_s": 5.0, "duration_s": 30.0, "turn_rate_dps": 3.0}]
+    return base("turns_away", [it], length_m=3000.0, duration_s=300.0)
+
+
+def _fly(scenario: dict, cfg: CompanionConfig) -> dict:
+    from sim_vehicle.scenario import scenario_from_dict
+
+    from companion.sim.fastsim import run_scenario
+
+    return run_scenario(scenario_from_dict(scenario), cfg, strategy="optimal", record_truth=False).summary
+
+
+@pytest.mark.slow
+def test_closed_loop_an_intruder_that_turns_away_before_the_manoeuvre_time_costs_no_manoeuvre() -> None:
+    turns = _crossing_that_turns_away(True)
+    unequipped = _fly(turns, dataclasses.replace(CFG, planner=dataclasses.replace(CFG.planner, strategy="none")))
+    assert unequipped["min_distance_m"] > 500.0  # it would have stayed clear: a manoeuvre is a nuisance
+    s = _fly(turns, CFG)
+    assert s["avoidances"] == 0 and s["mission_uploads"] == 0
+    assert s["completed"] and s["min_distance_m"] == pytest.approx(unequipped["min_distance_m"], abs=1.0)
+    # the whole look-ahead manoeuvred for it in the first second (and restored afterwards)
+    old = _fly(turns, with_within(None))
+    assert old["avoidances"] >= 1 and old["mission_uploads"] >= 2
+    # the same intruder flying straight on is avoided, later, with separation to spare
+    straight = _fly(_crossing_that_turns_away(False), CFG)
+    assert straight["avoidances"] == 1 and straight["mission_uploads"] == 2
+    assert straight["completed"] and straight["min_distance_m"] >= RS + MARGIN

@@ -182,8 +182,9 @@ def _side_of(plan) -> float:  # noqa: ANN001
 
 
 def test_open_loop_head_on_offset_right_turns_right_only_when_crewed() -> None:
-    # a head-on 30 m right of our track: without the rules the planner passes away from the miss (left)
-    ts = tracks([(3000.0, 30.0, 100.0)], [(-40.0, 0.0, 0.0)])
+    # a head-on 30 m right of our track, 31 s from the volume (inside planner.manoeuvre_within_s):
+    # without the rules the planner passes away from the miss (left)
+    ts = tracks([(2000.0, 30.0, 100.0)], [(-40.0, 0.0, 0.0)])
     assert _side_of(_first_plan(CFG, _typed(ts, UAV))) < -RS
     assert _side_of(_first_plan(CFG, _typed(ts, LIGHT))) > RS
     off = config_from_dict(OFF)
@@ -194,7 +195,7 @@ def test_open_loop_rule_yields_when_no_compliant_plan_is_clear() -> None:
     # the right side is walled off by obstacles from 200 m to 1100 m east along the encounter:
     # the only clear plans pass the crewed head-on on our right. Safety first: the same plan as
     # for a UAV, clear and feasible
-    head_on = [(3000.0, 30.0, 100.0)]
+    head_on = [(2000.0, 30.0, 100.0)]
     wall = [(float(n), float(e), 100.0) for n in range(300, 3001, 150) for e in range(200, 1101, 150)]
     ts = tracks(head_on + wall, [(-40.0, 0.0, 0.0)] + [(0.0, 0.0, 0.0)] * len(wall))
     radar = np.array([False] + [True] * len(wall))
@@ -283,8 +284,9 @@ def _check_safe(s: dict) -> None:
 
 
 def head_on_right_of_track(emitter: int) -> dict:
-    # 30 m right of our track: the unconstrained planner passes away from the miss, to the left
-    return base("roa_head_on", [_intruder(emitter, 4000, 30, 100, -40, 0)])
+    # 60 m right of our track: the unconstrained planner passes away from the miss, to the left
+    # (at 30 m both sides tie once the manoeuvre waits for planner.manoeuvre_within_s)
+    return base("roa_head_on", [_intruder(emitter, 4000, 60, 100, -40, 0)])
 
 
 def crossing_from_right_late(emitter: int) -> dict:
@@ -358,9 +360,12 @@ def _check_safe_cylinder(s: dict) -> None:
 @pytest.mark.slow
 def test_crewed_head_on_just_above_us_a_turn_not_a_climb_across_its_level() -> None:
     # lateral offsets of 3 RS and more and altitude offsets of 2 extents and more: the cheapest
-    # clear plan for a drone 40 m above us is to climb over it, across its level
+    # clear plan for a drone 40 m above us is to climb over it, across its level. That climb
+    # (100 m) needs the manoeuvre to start at the whole look-ahead; from 35 s
+    # (planner.manoeuvre_within_s) it is out of reach and the drone does not climb across either
     cfg = config_from_dict({**CYLINDER, "planner": {"lateral_offsets_rs": [3.0, 4.5],
                                                     "altitude_offsets_extent": [2.0, 3.0, 4.0],
+                                                    "manoeuvre_within_s": None,
                                                     **ON["planner"]}})
     sc = lambda et: base("roa_above", [_intruder(et, 4000, 0, 140, -40, 0)])  # noqa: E731
     uav_s, uav_rows = _fly(sc(UAV), cfg, gate_m=50.0)
