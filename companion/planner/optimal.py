@@ -491,13 +491,16 @@ class OptimalPlanner:
         # on a route at one altitude the route's altitude is that constant everywhere (np.interp
         # of constant values returns them exactly): the check is then immediate
         const_alt = frame.const_alt_m
-        leads: dict[tuple[float, float], float] = {}  # _lead per (dy, dh): v is fixed here
+        leads: dict[tuple[float, float, float], float] = {}  # _lead per (dy, dh, speed flown)
 
-        def lead_of(dy: float, dh: float) -> float:
-            key = (dy, dh)
+        def lead_of(dy: float, dh: float, spd: float | None = None) -> float:
+            # a speed item takes effect when the leg to its knot starts: the entry turn into a
+            # "faster" offset is flown at that speed, with its wider turn radius
+            speed = v if spd is None else spd
+            key = (dy, dh, speed)
             got = leads.get(key)
             if got is None:
-                got = leads[key] = self._lead(dy, dh, v)
+                got = leads[key] = self._lead(dy, dh, speed)
             return got
 
         def add(targets: list[tuple[float, float, float | None]], s_switch: list[float], end: float, side: int) -> None:
@@ -508,7 +511,7 @@ class OptimalPlanner:
             spd_used = None
             checks: list[tuple[float, float]] = []
             for i, (ty, th, spd) in enumerate(targets):
-                lead = lead_of(ty - y, th - h)
+                lead = lead_of(ty - y, th - h, spd)
                 s_in = s + lead if i == 0 else max(s_switch[i - 1], s + 1.0) + lead
                 if i > 0:
                     knots.append((max(s_switch[i - 1], s + 1.0), y, h, None))
