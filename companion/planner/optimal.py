@@ -977,8 +977,6 @@ class OptimalPlanner:
         # plan's margin, so a pop-up is avoided at its second report, not its third.
         allowance = np.where(ta.young, pc.margin_m, pc.alert_margin_m)
         clr = self._clearance(segs.take(np.zeros(1, np.int64)), ta, ta.inflate + allowance)
-        if within >= self.horizon_s:
-            return bool(clr.first_entry_s[0] <= self.horizon_s)
         # waiting buys information only about traffic that reports its own velocity and may
         # manoeuvre; a radar track (noisy, perhaps a pop-up), an obstacle, or a crewed aircraft
         # kept out of the wider cylinder (a longer manoeuvre) is acted on within the look-ahead
