@@ -271,6 +271,12 @@ class TrackingConfig:
     jump_gate_m: float = 100.0  # base gate on the innovation vs the dead-reckoned position
     max_accel_mps2: float = 15.0  # traffic manoeuvre allowance in the jump gate (0.5 a dt^2)
     radar_alpha: float = 0.5  # alpha-beta filter gain for velocity estimated from positions
+    # An ADS-B track's position is filtered with its reported velocity (x <- x_p + gain (z - x_p),
+    # x_p dead-reckoned with the mean of the last two reported velocities): the least-squares
+    # mean 1/k of the first reports until it falls to this gain. 1 (the default): every report's
+    # position as it stands (no filter); 0.2 cuts white report noise to a third (see
+    # docs/tracking_fastsim.md for what it changes and why it is not yet the default).
+    adsb_position_gain: float = 1.0
     stationary_speed_mps: float = 0.5  # below this (after 3 updates) a track is observed static
     # A position-only (radar) track's positions of the last this many seconds (at most 20 of them,
     # evenly spaced whatever the report rate) decide whether it is stationary (a least-squares
@@ -299,6 +305,7 @@ class TrackingConfig:
         _check(self.stationary_window_s >= 0 and math.isfinite(self.stationary_window_s), "stationary_window_s",
                f"must be a finite number >= 0 (0: off), got {self.stationary_window_s}")
         _check(0 < self.radar_alpha <= 1, "radar_alpha", f"must be in (0, 1], got {self.radar_alpha}")
+        _check(0 < self.adsb_position_gain <= 1, "adsb_position_gain", f"must be in (0, 1], got {self.adsb_position_gain}")
         _check(self.stale_after_s > 0, "stale_after_s", f"must be > 0, got {self.stale_after_s}")
         _check(
             self.drop_after_s >= self.stale_after_s,

@@ -139,6 +139,11 @@ _NO_INTS: list[int] = [0, 0, 0]
 _isfinite = math.isfinite
 _hypot, _sqrt, _dist = math.hypot, math.sqrt, math.dist
 
+# An ADS-B track's filter restarts at the report when its mean innovation exceeds this many
+# tracking.position_sigma_m (a reported velocity persistently off by more than about 3 m/s at
+# the default gain and sigma; white noise of the assumed sigma alone: a 3-D mean of 0.57 sigma).
+ADSB_BIAS_GATE_SIGMA = 1.5
+
 COUNTER_NAMES = (
     "accepted",
     "created",
@@ -270,6 +275,9 @@ class Tracker:
         self._alloc(min(64, cfg.max_tracks))
         # (is_radar, id) -> the last positions (t, north, east, down) of a position-only track
         self._win: dict[tuple[bool, int], deque[tuple[float, float, float, float]]] = {}
+        # (False, icao) -> [mean innovation north, east, down (m), reports in the filter] of an
+        # ADS-B track whose position is filtered (tracking.adsb_position_gain < 1)
+        self._adsb: dict[tuple[bool, int], list[float]] = {}
         self._shadow_born: dict[int, float] = {}  # shadow id -> report time it was created
         self._duplicate_flagged: set[int] = set()  # shadow ids already reported as duplicates
         self._listening_since: float | None = None  # first report time since the last reset
@@ -322,6 +330,7 @@ class Tracker:
         key = (bool(self._radar[row]), int(self._ids[row]))
         del self._rows[key]
         self._win.pop(key, None)
+        self._adsb.pop(key, None)
         if key[1] & TWIN_BIT:
             self._shadow_born.pop(key[1], None)
             self._duplicate_flagged.discard(key[1])
@@ -372,6 +381,7 @@ class Tracker:
         self._er.clear()
         self._dirty.clear()
         self._win.clear()
+        self._adsb.clear()
         self._shadow_born.clear()
         self._duplicate_flagged.clear()
         self._listening_since = None
@@ -471,6 +481,8 @@ class Tracker:
                         if _sqrt(dvn * dvn + dve * dve + dvd * dvd) > cfg.velocity_check_mps + 4.3 * cfg.position_sigma_m / dt:
                             self._mark_suspect(row, "velocity")
                     updates = ir[1] + 1
+                    if cfg.adsb_position_gain < 1.0:
+                        n_, e_, za = self._adsb_position(key, dt, f, n_, e_, za, vn, ve, vd)
                     if updates >= STATIONARY_MIN_UPDATES and _sqrt(vn * vn + ve * ve + vd * vd) < cfg.stationary_speed_mps:
                         self._fr[row] = [n_, e_, za, 0.0, 0.0, 0.0, t, cfg.position_sigma_m, 0.0]
                         stationary = True
@@ -611,7 +623,11 @@ class Tracker:
                 dvd = (z[2] - x[2]) / dt - 0.5 * (v_rep[2] + mv[2])
                 if math.sqrt(dvn * dvn + dve * dve + dvd * dvd) > cfg.velocity_check_mps + 4.3 * cfg.position_sigma_m / dt:
                     self._mark_suspect(row, "velocity")
-            new_x, new_v = z, v_rep
+            if vel_known and cfg.adsb_position_gain < 1.0 and not is_radar:
+                new_x = self._adsb_position(key, dt, f, z[0], z[1], z[2], v_rep[0], v_rep[1], v_rep[2])
+            else:
+                new_x = z
+            new_v = v_rep
         elif declared_static:
             new_x, new_v = z, (0.0, 0.0, 0.0)
         elif not vel_known:
@@ -675,6 +691,43 @@ class Tracker:
         c["accepted"] += 1
         return True
 
+    def _adsb_position(self, key: tuple[bool, int], dt: float, f: list[float], zn: float, ze: float, zd: float,
+                       vn: float, ve: float, vd: float) -> tuple[float, float, float]:
+        """The filtered position (NED, m) of ADS-B track ``key`` (row floats ``f``: position and
+        velocity at its last report, ``dt`` s ago) given a report at ``(zn, ze, zd)`` with reported
+        velocity ``(vn, ve, vd)`` m/s.
+
+        Predicted with the mean of the two reported velocities (exact for a constant turn rate to
+        second order), then corrected by gain ``g`` = max(``adsb_position_gain``, 1/k) for the k-th
+        report in the filter: the mean of the reports brought to now while k is small. Against
+        white report noise of sigma per axis the steady filter leaves sigma sqrt(g / (2 - g))
+        (0.33 sigma at g = 0.2). A reported velocity that is off by b m/s makes the filter lag by
+        (1 - g) / g b dt (4 b at 0.2) and its innovations average b dt / g; when that mean (over
+        the filter's own memory) exceeds :data:`ADSB_BIAS_GATE_SIGMA` position sigmas the filter
+        restarts at the report, so the lag it can hold stays under 2 sigma (at the defaults: 4 m
+        at b = 1 m/s, 12 m at 3, at most 20 m, at 7-10 m/s; a velocity that wrong already puts the
+        prediction b t off at t s ahead)."""
+        h = 0.5 * dt
+        pn = f[0] + h * (f[3] + vn)
+        pe = f[1] + h * (f[4] + ve)
+        pd = f[2] + h * (f[5] + vd)
+        rn, re, rd = zn - pn, ze - pe, zd - pd
+        st = self._adsb.get(key)
+        if st is None:
+            st = self._adsb[key] = [0.0, 0.0, 0.0, 1.0]
+        k = st[3] + 1.0
+        g = max(self.cfg.adsb_position_gain, 1.0 / k)
+        mn = st[0] + g * (rn - st[0])
+        me = st[1] + g * (re - st[1])
+        md = st[2] + g * (rd - st[2])
+        gate = ADSB_BIAS_GATE_SIGMA * self.cfg.position_sigma_m
+        if mn * mn + me * me + md * md > gate * gate:
+            st[0] = st[1] = st[2] = 0.0
+            st[3] = 1.0
+            return zn, ze, zd
+        st[0], st[1], st[2], st[3] = mn, me, md, k
+        return pn + g * rn, pe + g * re, pd + g * rd
+
     def _to_shadow(
         self,
         key: tuple[bool, int],
@@ -728,6 +781,7 @@ class Tracker:
         growth = 0.0 if stationary else cfg.coast_sigma_growth_mps
         self._fr[row] = [*z, *v, t, sigma, growth]
         self._ir[row] = [1 if known else 0, 1, 0]
+        self._adsb.pop(key, None)
         if known or not cfg.stationary_window_s:
             self._win.pop(key, None)
         else:

@@ -61,14 +61,15 @@ def _check_storage(tr: Tracker) -> None:
         assert np.array_equal(tr._f[:n], np.array(tr._fr, dtype=float), equal_nan=True)
         assert tr._i[:n].tolist() == tr._ir and tr._stationary[:n].tolist() == tr._sr
     assert sorted(tr._rows.values()) == list(range(n))
+    assert set(tr._adsb) <= set(tr._rows)  # the ADS-B filter's state lives and dies with its row
     for (radar, tid), row in tr._rows.items():
         assert bool(tr._radar[row]) == radar and int(tr._ids[row]) == tid
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(bursts(), st.sampled_from([3, 5, 1000]), st.booleans())
-def test_update_many_is_update_in_turn(plan: list, max_tracks: int, with_own: bool) -> None:
-    cfg = TrackingConfig(max_tracks=max_tracks)
+@given(bursts(), st.sampled_from([3, 5, 1000]), st.booleans(), st.sampled_from([1.0, 0.2]))
+def test_update_many_is_update_in_turn(plan: list, max_tracks: int, with_own: bool, gain: float) -> None:
+    cfg = TrackingConfig(max_tracks=max_tracks, adsb_position_gain=gain)
     one, many = Tracker(cfg), Tracker(cfg)
     for tr in (one, many):
         tr.set_popup_volume(500.0, 100.0, sphere=False)
