@@ -205,6 +205,13 @@ class PlannerConfig:
     # applies to every plan, to keeping and restoring one, and to the threat report (a traffic
     # advisory without a manoeuvre). alert_margin_m >= margin_m is the trigger of margin_m.
     alert_margin_m: float = 0.0
+    # An active plan is kept while its remaining path stays out of the volume inflated by
+    # sigma_factor * sigma + keep_margin_m (default 15 m: half the path-following margin; 0 is
+    # the alert volume, whose entry starts a manoeuvre). A new plan is built clear of margin_m
+    # (+ the commit margin); the gap between the two is the hysteresis that stops a re-plan for
+    # every small change of a track's prediction. keep_margin_m >= margin_m: kept only while
+    # clear of margin_m, as before 2026-12-24.
+    keep_margin_m: float = 15.0
     # ... and, for moving ADS-B traffic judged by the main volume, only once that entry is this
     # close in time (seconds; null: safety.lookahead_s, the trigger before this key). Further out
     # the conflict is a traffic advisory: waiting lets a manoeuvring intruder show where it is
@@ -243,6 +250,8 @@ class PlannerConfig:
         _check(self.margin_m >= 0 and math.isfinite(self.margin_m), "margin_m", f"must be a finite number >= 0, got {self.margin_m}")
         _check(self.alert_margin_m >= 0 and math.isfinite(self.alert_margin_m), "alert_margin_m",
                f"must be a finite number >= 0, got {self.alert_margin_m}")
+        _check(self.keep_margin_m >= 0 and math.isfinite(self.keep_margin_m), "keep_margin_m",
+               f"must be a finite number >= 0, got {self.keep_margin_m}")
         _check(self.manoeuvre_within_s is None or (self.manoeuvre_within_s > 0 and math.isfinite(self.manoeuvre_within_s)),
                "manoeuvre_within_s", f"must be a finite number > 0 (or null: the look-ahead), got {self.manoeuvre_within_s}")
         _check(
@@ -273,10 +282,10 @@ class TrackingConfig:
     radar_alpha: float = 0.5  # alpha-beta filter gain for velocity estimated from positions
     # An ADS-B track's position is filtered with its reported velocity (x <- x_p + gain (z - x_p),
     # x_p dead-reckoned with the mean of the last two reported velocities): the least-squares
-    # mean 1/k of the first reports until it falls to this gain. 1 (the default): every report's
-    # position as it stands (no filter); 0.2 cuts white report noise to a third (see
-    # docs/tracking_fastsim.md for what it changes and why it is not yet the default).
-    adsb_position_gain: float = 1.0
+    # mean 1/k of the first reports until it falls to this gain. 0.2 (the default) cuts white
+    # report noise to a third (docs/tracking_fastsim.md); 1: every report's position as it
+    # stands (no filter, as before 2026-12-24).
+    adsb_position_gain: float = 0.2
     stationary_speed_mps: float = 0.5  # below this (after 3 updates) a track is observed static
     # A position-only (radar) track's positions of the last this many seconds (at most 20 of them,
     # evenly spaced whatever the report rate) decide whether it is stationary (a least-squares

@@ -56,6 +56,8 @@ planner:
   manoeuvre_within_s: 35.0    # ...and, for moving ADS-B traffic, only once that entry is this close
                               #   (an advisory before; null: the whole look-ahead; radar tracks,
                               #   obstacles and crewed traffic under safety.crewed_volume keep it)
+  keep_margin_m: 15.0         # optimal keeps an active plan while it stays out of RS + sigma_factor*sigma + this
+                              #   (0: the alert volume); new plans still clear margin_m (+ commit margins)
   sigma_factor: 2.0           # the safety volume is inflated by this many track 1-sigma uncertainties
   commit_extra_m: 20.0        # a new plan must clear a volume inflated this much more (margin hysteresis)...
   commit_growth_mps: 1.0      # ...plus this much per second of prediction (track velocity error)
@@ -83,8 +85,8 @@ tracking:
   jump_gate_m: 100.0          # base gate on a report's distance from the dead-reckoned track
   max_accel_mps2: 15.0        # manoeuvre allowance added to the jump gate (0.5 a dt^2)
   radar_alpha: 0.5            # alpha-beta gain when velocity is estimated from positions
-  adsb_position_gain: 1.0     # ADS-B position filter gain with the reported velocity; 1: each report as it
-                              #   stands (off); 0.2 for noisy ADS-B (docs/tracking_fastsim.md)
+  adsb_position_gain: 0.2     # ADS-B position filter gain with the reported velocity (1: each report as it
+                              #   stands, no filter; see docs/tracking_fastsim.md)
   stationary_speed_mps: 0.5   # slower than this (after 3 updates): observed static obstacle
   stationary_window_s: 20.0   # a radar track's positions of the last 20 s (20 at most) test it stationary; 0: off
   own_echo_distance_m: 50.0   # an ADS-B track this close to us...

@@ -9,6 +9,10 @@ be equal never merge):
 - Position is stored at the time of its last accepted report, ``t_ref``; :meth:`Tracker.predict`
   dead-reckons every track to ``now`` with constant velocity (the paper: "in the absence of radar
   data predict the future position"), vectorised over ``(n, 3)`` arrays.
+- An ADS-B track's position is **filtered with its reported velocity** (``tracking.adsb_position_gain``,
+  :meth:`Tracker._adsb_position`; 1: each report's position as it stands): report noise is cut
+  to sqrt(g / (2 - g)) of itself, and a reported velocity that disagrees with the positions
+  restarts the filter (:data:`ADSB_BIAS_GATE_SIGMA`).
 - Velocity comes from the report when ``velocity_valid`` (ADS-B), otherwise it is **estimated
   with an alpha-beta filter** over successive positions: initialised by the two-point difference
   at the second report, then ``x <- x_p + alpha r``, ``v <- v + (beta / dt) r`` with the residual
@@ -481,8 +485,30 @@ class Tracker:
                         if _sqrt(dvn * dvn + dve * dve + dvd * dvd) > cfg.velocity_check_mps + 4.3 * cfg.position_sigma_m / dt:
                             self._mark_suspect(row, "velocity")
                     updates = ir[1] + 1
-                    if cfg.adsb_position_gain < 1.0:
-                        n_, e_, za = self._adsb_position(key, dt, f, n_, e_, za, vn, ve, vd)
+                    g = cfg.adsb_position_gain
+                    if g < 1.0:
+                        # _adsb_position inlined (the flood path): the same expressions in order
+                        h = 0.5 * dt
+                        pn = x0 + h * (v0 + vn)
+                        pe = x1 + h * (v1 + ve)
+                        pd = x2 + h * (v2 + vd)
+                        rn, re_, rd = n_ - pn, e_ - pe, za - pd
+                        st = self._adsb.get(key)
+                        if st is None:
+                            st = self._adsb[key] = [0.0, 0.0, 0.0, 1.0]
+                        k = st[3] + 1.0
+                        if 1.0 / k > g:
+                            g = 1.0 / k
+                        mn = st[0] + g * (rn - st[0])
+                        me = st[1] + g * (re_ - st[1])
+                        md = st[2] + g * (rd - st[2])
+                        bias_gate = ADSB_BIAS_GATE_SIGMA * cfg.position_sigma_m
+                        if mn * mn + me * me + md * md > bias_gate * bias_gate:
+                            st[0] = st[1] = st[2] = 0.0
+                            st[3] = 1.0
+                        else:
+                            st[0], st[1], st[2], st[3] = mn, me, md, k
+                            n_, e_, za = pn + g * rn, pe + g * re_, pd + g * rd
                     if updates >= STATIONARY_MIN_UPDATES and _sqrt(vn * vn + ve * ve + vd * vd) < cfg.stationary_speed_mps:
                         self._fr[row] = [n_, e_, za, 0.0, 0.0, 0.0, t, cfg.position_sigma_m, 0.0]
                         stationary = True

@@ -922,6 +922,11 @@ class OptimalPlanner:
             # the route stays clear with the commit margin past the guard
             nominal_lasting = nominal_clear and nominal_extra > H + self.commit_guard_s
             plan_clear = bool(clr.first_entry_s[1] > H) if self.plan is not None else True
+            if not plan_clear and pc.keep_margin_m < pc.margin_m:
+                # hysteresis: a plan built clear of margin_m is kept while it stays out of the
+                # smaller volume of keep_margin_m
+                keep = self._clearance(segs.take(np.ones(1, np.int64)), ta, ta.inflate + pc.keep_margin_m)
+                plan_clear = bool(keep.first_entry_s[0] > H)
             if self.plan is not None:
                 plan_margin = float(clr.min_margin_m[1])
             if mem_idx.size:

@@ -62,6 +62,20 @@ def fly(scenario_dict_or_path, transfer_delay_s: float = 0.3) -> tuple[dict, Rec
     return res.summary, rec, raw["traffic"]
 
 
+def nearest_leg(pos: np.ndarray, mission: list[dict]) -> int:
+    """Index of the scenario mission's leg (from item i to i + 1) nearest ``pos`` horizontally."""
+    pts = np.array([[m["north_m"], m["east_m"]] for m in mission], float)
+    best, best_d = 0, math.inf
+    for i in range(len(pts) - 1):
+        a, b = pts[i], pts[i + 1]
+        ab = b - a
+        u = float(np.clip(np.dot(pos[:2] - a, ab) / max(float(np.dot(ab, ab)), 1e-9), 0.0, 1.0))
+        d = float(np.linalg.norm(pos[:2] - (a + u * ab)))
+        if d < best_d:
+            best, best_d = i, d
+    return best
+
+
 def true_motion(traffic: list[dict]) -> dict[int, tuple[np.ndarray, np.ndarray, float]]:
     """Track id -> (position NED at appear_s, velocity NED, appear_s) for straight-line traffic."""
     out = {}
@@ -158,12 +172,17 @@ def test_demo_never_reverses_sides_against_a_threat(transfer_delay_s: float) -> 
     seq = side_reversals(rec, traffic, 20.0)
     assert seq, "no lateral passes found: the side check saw nothing"
     assert all(n_reversals(s) == 0 for s in seq.values()), f"pass sides per threat: {seq}"
-    # the reported manoeuvre (side of the route) does not alternate against one threat either
-    kinds: dict[int, list[str]] = {}
-    for _, _, _, p in rec.commits:
+    # the reported manoeuvre (side of the route) does not alternate against one threat on one
+    # leg either ("left" of the north leg is west, of the east leg south: the demo's pop-up,
+    # avoided on leg 1, meets us again near the obstacle cluster on leg 2; the true pass sides
+    # above are checked over the whole flight)
+    mission = yaml.safe_load((SCENARIOS / "demo.yaml").read_text())["mission"]
+    kinds: dict[tuple[int, int], list[str]] = {}
+    for _, pos, _, p in rec.commits:
         if p.manoeuvre in (Manoeuvre.LEFT, Manoeuvre.RIGHT):
+            leg = nearest_leg(pos, mission)
             for tid in p.threat_ids:
-                kinds.setdefault(tid, []).append(p.manoeuvre.value)
+                kinds.setdefault((tid, leg), []).append(p.manoeuvre.value)
     assert all(n_reversals(k) == 0 for k in kinds.values()), f"manoeuvres per threat: {kinds}"
     assert rec.counters["side_reversals"] == 0
 

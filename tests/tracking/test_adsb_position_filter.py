@@ -15,7 +15,11 @@ from companion.config import ConfigError, TrackingConfig, config_from_dict
 from companion.core.model import TrafficReport
 from companion.core.tracking import ADSB_BIAS_GATE_SIGMA, Tracker
 
-CFG = TrackingConfig(adsb_position_gain=0.2)  # the gain recommended for noisy ADS-B (default 1: off)
+CFG = TrackingConfig()
+
+
+def test_the_default_filters() -> None:
+    assert CFG.adsb_position_gain == 0.2
 
 
 def adsb(t: float, n: float, e: float, alt: float, vn: float, ve: float, vu: float = 0.0,
@@ -51,9 +55,8 @@ def test_report_noise_is_cut_to_the_steady_filters_share() -> None:
     assert rms_f < 0.4 * rms_r
 
 
-def test_gain_one_the_default_keeps_each_reports_position_exactly() -> None:
-    assert TrackingConfig().adsb_position_gain == 1.0
-    tr = Tracker(TrackingConfig())
+def test_gain_one_keeps_each_reports_position_exactly() -> None:
+    tr = Tracker(TrackingConfig(adsb_position_gain=1.0))
     tr.update(adsb(0.0, 1000.0, 0.0, 100.0, -40.0, 0.0), now=0.0)
     tr.update(adsb(1.0, 965.0, 3.0, 104.0, -40.0, 0.0), now=1.0)  # 5 m off the prediction
     np.testing.assert_allclose(tr.predict(1.0).pos_ned[0], [965.0, 3.0, -104.0])
@@ -136,8 +139,8 @@ def test_closed_loop_a_noisy_pass_well_clear_is_no_longer_a_manoeuvre() -> None:
     the predicted pass stays outside the alert volume."""
     from companion.config import CompanionConfig
 
-    raw = _fly_degraded(62, CompanionConfig())  # the default: gain 1, each report as it stands
-    filtered = _fly_degraded(62, CompanionConfig(tracking=CFG))
+    raw = _fly_degraded(62, CompanionConfig(tracking=TrackingConfig(adsb_position_gain=1.0)))
+    filtered = _fly_degraded(62, CompanionConfig())
     assert raw.summary["avoidances"] >= 1
     assert filtered.summary["avoidances"] == 0 and filtered.summary["mission_uploads"] == 0
     assert filtered.summary["min_distance_m"] > 240.0
@@ -152,7 +155,7 @@ def test_closed_loop_a_noisy_collision_course_is_still_avoided() -> None:
     from companion.sim.eval.encounters import encounter_scenario, sample_encounter
     from companion.sim.fastsim import run_scenario
 
-    cfg = CompanionConfig(tracking=CFG)
+    cfg = CompanionConfig()
     sc = encounter_scenario(sample_encounter(109, 1, "degraded"))
     assert run_scenario(sc, cfg, strategy="none", record_truth=False).summary["min_distance_m"] < cfg.safety.radius_m
     res = _fly_degraded(109, cfg)
