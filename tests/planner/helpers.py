@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.config import CompanionConfig
+from companion.core.detection import SafetyVolume
 from companion.core.model import OwnState, Waypoint
 from companion.planner import RouteContext
+from companion.planner.clearance import check
+from companion.planner.common import path_vertices, segments_for
+from companion.planner.trajectory import VehicleLimits
 from companion.core.tracking import TrackSet
 
 
@@ -46,3 +51,13 @@ def north_route(length_m=4000.0, alt=100.0, start=(0.0, 0.0)) -> RouteContext:
         leg_start=Waypoint(north_m=start[0], east_m=start[1], alt_m=alt),
         waypoints=(Waypoint(north_m=start[0] + length_m, east_m=start[1], alt_m=alt),),
     )
+
+
+def plan_min_sep(plan, trk: TrackSet, cfg: CompanionConfig | None = None) -> float:  # noqa: ANN001
+    """Smallest centre-to-centre distance (m) over the look-ahead between ``plan`` flown from
+    :func:`own` onto :func:`north_route` at 20 m/s and the tracks ``trk`` (no inflation)."""
+    cfg = cfg or CompanionConfig()
+    segs = segments_for(own(), [path_vertices(plan.waypoints, north_route(), plan.rejoin_index, 20.0)],
+                        VehicleLimits.from_config(cfg.vehicle), cfg.safety.lookahead_s)
+    clr = check(segs, trk.pos_ned, trk.vel_ned, SafetyVolume.from_config(cfg.safety), np.zeros(len(trk)))
+    return float(clr.min_sep_m[0])

@@ -9,19 +9,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import north_route, own, tracks
+from helpers import north_route, own, plan_min_sep, tracks
 
 from companion.config import CompanionConfig, ConfigError, config_from_dict
-from companion.core.detection import SafetyVolume
 from companion.planner import make_planner
-from companion.planner.clearance import check
-from companion.planner.common import path_vertices, segments_for
-from companion.planner.trajectory import VehicleLimits
 
 CFG = CompanionConfig()
 RS = CFG.safety.radius_m
 MARGIN = CFG.planner.margin_m
-LIM = VehicleLimits.from_config(CFG.vehicle)
 
 
 def with_alert_margin(m: float) -> CompanionConfig:
@@ -30,13 +25,6 @@ def with_alert_margin(m: float) -> CompanionConfig:
 
 def decide(cfg: CompanionConfig, trk):  # noqa: ANN001, ANN201
     return make_planner(cfg).decide(now=0.0, own=own(), tracks=trk, route=north_route())
-
-
-def plan_min_sep(plan, trk) -> float:  # noqa: ANN001
-    segs = segments_for(own(), [path_vertices(plan.waypoints, north_route(), plan.rejoin_index, 20.0)], LIM,
-                        CFG.safety.lookahead_s)
-    clr = check(segs, trk.pos_ned, trk.vel_ned, SafetyVolume.from_config(CFG.safety), np.zeros(len(trk)))
-    return float(clr.min_sep_m[0])
 
 
 def test_the_default_trigger_has_no_path_following_allowance() -> None:

@@ -19,7 +19,9 @@ from geometries import base, mover
 
 from companion.config import CompanionConfig
 from companion.sim.fastsim import effective_config, run_scenario
-from companion.core.model import Manoeuvre
+from companion.core.model import Manoeuvre, Waypoint
+from companion.planner import RouteContext
+from companion.planner.route import RouteFrame
 from companion.planner.optimal import OptimalPlanner
 from sim_vehicle.scenario import load_scenario, scenario_from_dict
 
@@ -62,18 +64,12 @@ def fly(scenario_dict_or_path, transfer_delay_s: float = 0.3) -> tuple[dict, Rec
     return res.summary, rec, raw["traffic"]
 
 
-def nearest_leg(pos: np.ndarray, mission: list[dict]) -> int:
-    """Index of the scenario mission's leg (from item i to i + 1) nearest ``pos`` horizontally."""
-    pts = np.array([[m["north_m"], m["east_m"]] for m in mission], float)
-    best, best_d = 0, math.inf
-    for i in range(len(pts) - 1):
-        a, b = pts[i], pts[i + 1]
-        ab = b - a
-        u = float(np.clip(np.dot(pos[:2] - a, ab) / max(float(np.dot(ab, ab)), 1e-9), 0.0, 1.0))
-        d = float(np.linalg.norm(pos[:2] - (a + u * ab)))
-        if d < best_d:
-            best, best_d = i, d
-    return best
+def mission_leg(pos: np.ndarray, mission: list[dict]) -> int:
+    """Index of the scenario mission's leg (from item i to i + 1) that ``pos`` projects onto, by
+    the planner's own route frame."""
+    wps = [Waypoint(north_m=m["north_m"], east_m=m["east_m"], alt_m=m["alt_m"]) for m in mission]
+    frame = RouteFrame(RouteContext(leg_start=wps[0], waypoints=tuple(wps[1:])))
+    return int(frame.leg_index(frame.project(pos)[0]))
 
 
 def true_motion(traffic: list[dict]) -> dict[int, tuple[np.ndarray, np.ndarray, float]]:
@@ -180,7 +176,7 @@ def test_demo_never_reverses_sides_against_a_threat(transfer_delay_s: float) -> 
     kinds: dict[tuple[int, int], list[str]] = {}
     for _, pos, _, p in rec.commits:
         if p.manoeuvre in (Manoeuvre.LEFT, Manoeuvre.RIGHT):
-            leg = nearest_leg(pos, mission)
+            leg = mission_leg(pos, mission)
             for tid in p.threat_ids:
                 kinds.setdefault((tid, leg), []).append(p.manoeuvre.value)
     assert all(n_reversals(k) == 0 for k in kinds.values()), f"manoeuvres per threat: {kinds}"
