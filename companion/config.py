@@ -164,11 +164,11 @@ CREWED_EMITTER_TYPES = (1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12)
 class RulesOfAirConfig:
     """``planner.rules_of_air``: give way to crewed traffic the way a pilot expects (strategy
     ``optimal``; docs/planner.md, "Rules of the air"). A preference among equally safe plans,
-    never a constraint on safety. Off by default for now: with it on, the demo scenario needs
-    9 mission uploads instead of 6 (the young radar pop-up's settling velocity re-plans a pass
-    that the compliant head-on avoidance left on the other side of the route)."""
+    never a constraint on safety. On by default since 2026-12-24, when the heading escapes
+    (``planner.escape_turns_deg``) removed the one loss of separation it had cost in 1,000
+    manoeuvring encounters (docs/planner.md); ``enabled: false`` treats every intruder alike."""
 
-    enabled: bool = False
+    enabled: bool = True
     crewed_emitter_types: tuple[int, ...] = CREWED_EMITTER_TYPES  # ADSB_EMITTER_TYPE values that carry a crew
     unknown_is_crewed: bool = False  # ADS-B with no type (NO_INFO 0, unassigned 8, 13, 16) counts as crewed
     head_on_within_deg: float = 30.0  # tracks within this of opposite, intruder ahead: head-on
@@ -226,6 +226,13 @@ class PlannerConfig:
     # When no candidate of the fixed family resolves the threats, optimal searches a lattice of the
     # predicted free space this far either side of the route for a gap (metres; 0: off).
     gap_search_half_width_m: float = 1500.0
+    # When nothing that follows the route is clear of a moving threat, optimal also tries heading
+    # escapes: turns of these many degrees either side of the current course ([]: off), each held
+    # for each of escape_hold_s seconds before rejoining, level or with the altitude offsets' first
+    # step. The route-following family only steers towards points ahead on the route, which
+    # against a late turn towards us can mean flying towards the threat.
+    escape_turns_deg: tuple[float, ...] = (45.0, 90.0, 135.0)
+    escape_hold_s: tuple[float, ...] = (10.0, 20.0, 30.0)
     rules_of_air: RulesOfAirConfig = field(default_factory=RulesOfAirConfig)  # give way to crewed traffic
 
     @property
@@ -262,6 +269,12 @@ class PlannerConfig:
         for name in ("lateral_offsets_rs", "altitude_offsets_extent", "speed_factors"):
             vals = getattr(self, name)
             _check(all(v > 0 and math.isfinite(v) for v in vals), name, f"entries must be finite and > 0, got {list(vals)}")
+        for i, v in enumerate(self.escape_turns_deg):
+            _check(0 < v <= 180 and math.isfinite(v), f"escape_turns_deg[{i}]", f"must be in (0, 180] degrees, got {v}")
+        for i, v in enumerate(self.escape_hold_s):
+            _check(v > 0 and math.isfinite(v), f"escape_hold_s[{i}]", f"must be a finite number > 0 (seconds), got {v}")
+        _check(bool(self.escape_hold_s) or not self.escape_turns_deg, "escape_hold_s",
+               "must not be empty while escape_turns_deg is set (use escape_turns_deg: [] to turn escapes off)")
         _check(self.side_change_penalty >= 0, "side_change_penalty", f"must be >= 0, got {self.side_change_penalty}")
         _check(self.clear_margin_s >= 0, "clear_margin_s", f"must be >= 0, got {self.clear_margin_s}")
 

@@ -64,8 +64,10 @@ planner:
   commit_guard_fraction: 0.25 # ...and stay clear this fraction of the look-ahead beyond it
   max_side_tracks: 8          # pass sides are remembered against at most this many most imminent threats
   gap_search_half_width_m: 1500.0 # no fixed candidate resolves the threats: search the predicted free space this far either side of the route (0: off; docs/planner.md)
+  escape_turns_deg: [45.0, 90.0, 135.0] # nothing that follows the route is clear of a moving threat: also try turning this far from the course, either side ([]: off)
+  escape_hold_s: [10.0, 20.0, 30.0]     # ...holding the escape heading this long before rejoining
   rules_of_air:               # give way to crewed traffic as a pilot expects (optimal only; docs/planner.md)
-    enabled: false            # true: turn on (off by default for now, docs/planner.md); false: every intruder alike
+    enabled: true             # false: every intruder alike (on by default since 2026-12-24, docs/planner.md)
     crewed_emitter_types: [1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12] # ADSB_EMITTER_TYPE values with a crew (LIGHT ... ULTRA_LIGHT; not UAV 14, obstacles 19)
     unknown_is_crewed: false  # true: ADS-B traffic with no type (NO_INFO 0, unassigned 8/13/16) counts as crewed; radar never does
     head_on_within_deg: 30.0  # tracks within this of opposite, the intruder ahead: head-on (we turn right)

@@ -86,9 +86,13 @@ extra path length + altitude change (climb and return) + time lost to a slower s
 cruise speed) + ``side_change_penalty * look-ahead distance`` when its side of the route is
 opposite the side already committed to + ``RS`` when it does not rejoin inside the window + up to
 ``FUTURE_PENALTY_RS * RS`` when it enters the volume of any track between ``H`` and ``H2``, the
-more the sooner (the next obstacle of a field). None clear: best effort, the candidate
-maximising the minimum predicted margin (distance minus inflated radius) within ``H``, sides
-aside, ``feasible=False`` and level WARNING.
+more the sooner (the next obstacle of a field). None clear, and a threat moving (at least
+``ESCAPE_MIN_SPEED_MPS``): one more stage of *heading escapes* (:meth:`OptimalPlanner._escape_candidates`:
+turns of ``planner.escape_turns_deg`` away from the current course, held ``planner.escape_hold_s``,
+then back onto the route), because every other candidate steers to points ahead on the route,
+which against a late turn towards us can all lie towards the threat. Still none clear: best
+effort, the candidate maximising the minimum predicted margin (distance minus inflated radius)
+within ``H``, sides aside, ``feasible=False`` and level WARNING.
 
 **Side rule** (:mod:`sides`). Every committed plan records on which side (lateral; above or
 below) it passes each of its most imminent threats (``planner.max_side_tracks``), for the whole
@@ -143,7 +147,7 @@ from companion.planner.common import (
     threat_report,
 )
 from companion.planner.route import RouteFrame, waypoints_ned
-from companion.planner.rules_of_air import Encounter, classify, complies, crewed_mask, is_crewed
+from companion.planner.rules_of_air import MIN_TRACK_SPEED_MPS, Encounter, classify, complies, crewed_mask, is_crewed
 from companion.planner.sides import SideMemory, pass_sides
 from companion.planner.trajectory import Segments, VehicleLimits, build_segments, sidestep
 
@@ -157,6 +161,9 @@ ENCOUNTER_HORIZON_FACTOR = 2.0  # candidates are checked over this many look-ahe
 # The commit margin (planner.commit_extra_m, commit_growth_mps, commit_guard_fraction) and the side
 # memory bound (planner.max_side_tracks) are config keys.
 FUTURE_PENALTY_RS = 2.0  # cost (in RS) of a conflict just past the look-ahead (tapering to 0 at H2)
+#: A threat this fast (horizontal, m/s) counts as moving for the heading escapes (the rules of the
+#: air's "hardly moves" speed: a radar obstacle's noise gives it less).
+ESCAPE_MIN_SPEED_MPS = MIN_TRACK_SPEED_MPS
 BEST_EFFORT_GAIN_M = 10.0  # a best effort replaces a blocked plan only if its margin is this much better
 SIDE_MIN_FRACTION = 0.5  # a pass-side component counts from this fraction of the volume's extent
 # The gap search's lattice (planner.gap_search_half_width_m sets its width; see gap_search.py)
@@ -340,7 +347,8 @@ class OptimalPlanner:
     ``counters`` (for tests and reports): ``plans`` (avoid decisions), ``replans`` (of those,
     replacing an active plan), ``side_reversals`` (remembered sides a committed plan reversed,
     only when no side-keeping plan was clear), ``best_effort_kept`` (a blocked plan kept because
-    the best effort was not better)."""
+    the best effort was not better), ``gap_searches`` and ``escapes`` (searches that added the
+    gap search's or the heading escapes' stage)."""
 
     def __init__(self, cfg: CompanionConfig) -> None:
         self.cfg = cfg
@@ -377,7 +385,8 @@ class OptimalPlanner:
         # own avoidance turn would otherwise re-classify it (after turning right away from a
         # head-on, the intruder converges from our left)
         self.encounters: dict[int, Encounter] = {}
-        self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0, "gap_searches": 0}
+        self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0, "gap_searches": 0,
+                         "escapes": 0}
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
         self._v_force = self.limits.cruise_speed_mps  # speed the vehicle holds (m/s)
         self._plan_base_speed = self.limits.cruise_speed_mps  # speed in force when the plan was made
@@ -443,6 +452,53 @@ class OptimalPlanner:
         if abs(h0) / ext >= abs(y0) / rs and abs(h0) > OFFSET_EPS_M:
             return Manoeuvre.DOWN if h0 > 0 else Manoeuvre.UP
         return Manoeuvre.LEFT if y0 > 0 else Manoeuvre.RIGHT
+
+    def _escape_candidates(self, own: OwnState, frame: RouteFrame, s0: float, y0: float, h0: float, v: float) -> list[_Cand]:
+        """Heading escapes: from the ownship, a turn of each of ``planner.escape_turns_deg``
+        either side of its current course (the route's direction when it hardly moves), held for
+        each of ``planner.escape_hold_s`` seconds at ``v`` to an escape point, level or with the
+        first altitude offset either way, then back onto the route with the usual lead. The
+        escape point is a knot like any other (route frame ``(s, y)`` by projection), so the
+        candidate is flown and checked exactly as its waypoints say; it may lie behind the
+        ownship along the route. Cost: the extra distance flown (metres), plus ALT_WEIGHT per
+        metre of height, as for the family."""
+        pc = self.cfg.planner
+        rs = self.volume.horizontal_extent_m
+        ext = self.volume.vertical_extent_m
+        cruise = self.limits.cruise_speed_mps
+        D = v * self.horizon_s
+        vn, ve = float(own.vel_ned[0]), float(own.vel_ned[1])
+        if math.hypot(vn, ve) > 1.0:
+            course = math.atan2(ve, vn)
+        else:
+            d = frame.dir[int(frame.leg_index(np.asarray(s0)))]
+            course = math.atan2(float(d[1]), float(d[0]))
+        dh_opts = [0.0]
+        if pc.altitude_offsets_extent:
+            step = min(pc.altitude_offsets_extent) * ext
+            dh_opts += [step, -step]
+        out: list[_Cand] = []
+        for turn in pc.escape_turns_deg:
+            for sgn in (1.0, -1.0):  # right (clockwise) first
+                psi = course + sgn * math.radians(turn)
+                for hold in pc.escape_hold_s:
+                    L = v * hold
+                    sE, yE = frame.project((own.pos_ned[0] + L * math.cos(psi), own.pos_ned[1] + L * math.sin(psi)))
+                    for dh in dh_opts:
+                        hE = h0 + dh
+                        if not (self.limits.min_alt_m <= float(frame.alt_at(sE)) + hE <= self.limits.max_alt_m):
+                            continue
+                        back = self._lead(yE, hE, v)
+                        s_rej = max(sE, s0) + back
+                        if s_rej > frame.length_m - 1.0:
+                            continue  # no room to come back before the route ends (as for the family)
+                        knots: list[tuple[float, float, float, float | None]] = [(sE, yE, hE, None), (s_rej, 0.0, 0.0, None)]
+                        if abs(self._v_force - cruise) > 0.5:
+                            knots[0] = (*knots[0][:3], cruise)  # the vehicle holds a speed an earlier plan set
+                        cost = L + math.hypot(s_rej - sE, yE) - (s_rej - s0) + ALT_WEIGHT * abs(hE - h0)
+                        side = 1 if yE > OFFSET_EPS_M else (-1 if yE < -OFFSET_EPS_M else 0)
+                        out.append(_Cand(tuple(knots), side, self._kind(knots, y0, h0, None, rs, ext), s_rej <= s0 + D, cost))
+        return out
 
     def _plan_offsets(self, frame: RouteFrame) -> tuple[list[float], list[float]]:
         """Lateral and vertical offsets (route frame) of the active plan's remaining waypoints."""
@@ -811,6 +867,15 @@ class OptimalPlanner:
                 self.counters["gap_searches"] += 1
             else:
                 add(self._candidates(frame, s0, y0, h0, v, s_conf_end, True, self._v_force, extra_lat, extra_alt))
+        if (self.cfg.planner.escape_turns_deg and threat_idx.size and not any(st.clear.any() for st in stages)
+                and bool((np.hypot(ta.vel[threat_idx, 0], ta.vel[threat_idx, 1]) >= ESCAPE_MIN_SPEED_MPS).any())):
+            # nothing that follows the route is clear of a moving threat: try turning away from
+            # it as well (checked like every candidate, against every track). Not against
+            # obstacles: a young radar track is not yet known to be stationary, but its speed
+            # says so (noise gives it 0.6-1.7 m/s), and turning back in a field only meets the
+            # field again
+            if add(self._escape_candidates(own, frame, s0, y0, h0, v)):
+                self.counters["escapes"] += 1
         total = sum(len(st.cands) for st in stages)
         self.last_candidates = total
         if not stages:

@@ -41,11 +41,16 @@ class Recorder(OptimalPlanner):
     def __init__(self, cfg: CompanionConfig) -> None:
         super().__init__(cfg)
         self.commits: list[tuple[float, np.ndarray, tuple, object]] = []  # (t, own pos NED, route wps, plan)
+        # per commit: the track keys (id * 2 + is_radar) whose pass sides the planner remembered
+        # before that cycle, i.e. the encounters still going on
+        self.remembered: list[frozenset[int]] = []
 
     def decide(self, *, now, own, tracks, route):  # noqa: ANN001, ANN201
+        before = frozenset(self.sides.keys())
         d = super().decide(now=now, own=own, tracks=tracks, route=route)
         if d.action == "avoid":
             self.commits.append((now, own.pos_ned.copy(), route.waypoints, d.plan))
+            self.remembered.append(before)
         return d
 
 
@@ -133,18 +138,35 @@ def lateral_side(t_s: float, own_pos: np.ndarray, plan, route_wps: tuple, motion
     return 0 if abs(lat) < SIDE_MIN_M else (1 if lat > 0 else -1)
 
 
-def side_reversals(rec: Recorder, traffic: list[dict], cruise: float) -> dict[int, list[int]]:
-    """Per threat id: the sequence of lateral sides of the plans committed against it, and
-    how often it reversed (reported in the assertion message)."""
+def side_reversals(rec: Recorder, traffic: list[dict], cruise: float) -> dict[tuple[int, int], list[int]]:
+    """Per encounter ``(threat id, encounter number)``: the sequence of true lateral sides of the
+    plans committed against it. An encounter ends when the planner forgets the threat's side
+    (it was passed: behind, diverging and clear), so a track met twice in one flight (the demo's
+    pop-up, crossed again after a later detour) is two encounters, each of which must keep its
+    side."""
     motion = true_motion(traffic)
-    seq: dict[int, list[int]] = {}
-    for t_s, own_pos, route_wps, plan in rec.commits:
+    seq: dict[tuple[int, int], list[int]] = {}
+    for (t_s, own_pos, route_wps, plan), numbers in zip(rec.commits, encounter_numbers(rec, traffic)):
         for tid in plan.threat_ids:
             if tid in motion:
                 s = lateral_side(t_s, own_pos, plan, route_wps, motion[tid], cruise)
                 if s:
-                    seq.setdefault(tid, []).append(s)
+                    seq.setdefault((tid, numbers[tid]), []).append(s)
     return seq
+
+
+def encounter_numbers(rec: Recorder, traffic: list[dict]) -> list[dict[int, int]]:
+    """Per commit of ``rec``: for each of its threat ids, the number of the encounter with that
+    threat (0, 1, ...): a new one starts when the planner no longer remembered its side."""
+    radar = {int(t["id"]): t.get("sensor") == "radar" for t in traffic}
+    current: dict[int, int] = {}
+    out: list[dict[int, int]] = []
+    for (_, _, _, plan), remembered in zip(rec.commits, rec.remembered):
+        for tid in plan.threat_ids:
+            if tid not in current or tid * 2 + int(radar.get(tid, False)) not in remembered:
+                current[tid] = current.get(tid, -1) + 1
+        out.append({tid: current[tid] for tid in plan.threat_ids})
+    return out
 
 
 def n_reversals(sides: list[int]) -> int:
@@ -168,17 +190,18 @@ def test_demo_never_reverses_sides_against_a_threat(transfer_delay_s: float) -> 
     seq = side_reversals(rec, traffic, 20.0)
     assert seq, "no lateral passes found: the side check saw nothing"
     assert all(n_reversals(s) == 0 for s in seq.values()), f"pass sides per threat: {seq}"
-    # the reported manoeuvre (side of the route) does not alternate against one threat on one
-    # leg either ("left" of the north leg is west, of the east leg south: the demo's pop-up,
-    # avoided on leg 1, meets us again near the obstacle cluster on leg 2; the true pass sides
-    # above are checked over the whole flight)
+    # the reported manoeuvre (side of the route) does not alternate against one threat within
+    # one encounter on one leg either ("left" of the north leg is west, of the east leg south;
+    # the demo's pop-up, avoided on the north leg, is met again, as a new encounter, after a
+    # later detour: with the rules of the air on, passing behind the second crossing aircraft
+    # takes the vehicle back across the pop-up's path)
     mission = yaml.safe_load((SCENARIOS / "demo.yaml").read_text())["mission"]
-    kinds: dict[tuple[int, int], list[str]] = {}
-    for _, pos, _, p in rec.commits:
+    kinds: dict[tuple[int, int, int], list[str]] = {}
+    for (_, pos, _, p), numbers in zip(rec.commits, encounter_numbers(rec, traffic)):
         if p.manoeuvre in (Manoeuvre.LEFT, Manoeuvre.RIGHT):
             leg = mission_leg(pos, mission)
             for tid in p.threat_ids:
-                kinds.setdefault((tid, leg), []).append(p.manoeuvre.value)
+                kinds.setdefault((tid, numbers[tid], leg), []).append(p.manoeuvre.value)
     assert all(n_reversals(k) == 0 for k in kinds.values()), f"manoeuvres per threat: {kinds}"
     assert rec.counters["side_reversals"] == 0
 

@@ -27,7 +27,7 @@ from companion.sim.fastsim import run_scenario
 from sim_vehicle.scenario import scenario_from_dict
 
 ON = {"planner": {"rules_of_air": {"enabled": True}}}
-CFG = config_from_dict(ON)  # the rules are off by default (companion/config.py says why)
+CFG = config_from_dict(ON)  # the default since 2026-12-24; ON keeps the tests explicit
 RS = CFG.safety.radius_m
 ROA = RulesOfAirConfig(enabled=True)
 LIGHT, UAV, NO_INFO, POINT_OBSTACLE = 1, 14, 0, 19
@@ -35,10 +35,11 @@ OFF = {"planner": {"rules_of_air": {"enabled": False}}}
 NORTH = np.array([1.0, 0.0, 0.0])
 
 
-def test_rules_are_off_by_default() -> None:
+def test_rules_are_on_by_default() -> None:
     # the default README, docs/planner.md and config/companion.yaml state (config.py says why)
-    assert not CompanionConfig().planner.rules_of_air.enabled
-    assert not RulesOfAirConfig().enabled
+    assert CompanionConfig().planner.rules_of_air.enabled
+    assert RulesOfAirConfig().enabled
+    assert not config_from_dict(OFF).planner.rules_of_air.enabled
 
 
 # ------------------------------------------------------------------------------ classification
