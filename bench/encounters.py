@@ -42,7 +42,7 @@ def run(n: int, *, variants: tuple[str, ...] = STANDARD_VARIANTS, strategies: tu
         per = {s: encounter_metrics(records, s) for s in strategies if s != "none"}
         entry: dict[str, Any] = {
             "metrics": per,
-            "targets": {s: target_verdicts(m) for s, m in per.items()} if v == "straight" else {},
+            "targets": {s: target_verdicts(m, v) for s, m in per.items()},
             "wall_s": wall, "cpu_s": busy,
             "encounters_per_s_per_core": n / busy if busy > 0 else None,
             "encounters_per_s_wall": n / wall if wall > 0 else None,
@@ -97,13 +97,14 @@ def markdown(res: dict[str, Any], command: str = "") -> str:
                 f"{m['max_dev_median_m']:.0f} / {m['max_dev_p95_m']:.0f} m | {_e(m['incomplete_rate'], True)} | "
                 f"{_transfers(m)} |")
     lines.append("")
-    st = res["variants"].get("straight")
-    if st and st["targets"]:
-        lines += ["Targets (straight intruders, ideal surveillance): point value / upper 95 % bound.", "",
-                  "| strategy | risk ratio <= 0.01 | LoS ratio <= 0.05 | nuisance <= 5% | median path extra <= 3% |",
-                  "|---|---|---|---|---|"]
-        for s, t in st["targets"].items():
-            cells = []
+    judged = [(v, s, t) for v, entry in res["variants"].items() for s, t in entry.get("targets", {}).items()]
+    if judged:
+        lines += ["Targets: point value / upper 95 % bound (nuisance: <= 5 % for straight intruders with ideal "
+                  "surveillance, <= 10 % for the other sets; the other targets are the same for every set).", "",
+                  "| variant | strategy | risk ratio <= 0.01 | LoS ratio <= 0.05 | nuisance rate | median path extra <= 3% |",
+                  "|---|---|---|---|---|---|"]
+        for v, s, t in judged:
+            cells = [f"{v}", f"{s}"]
             for key in ("risk_ratio", "los_ratio", "nuisance_rate", "path_extra_median"):
                 x = t[key]
                 verdict = "met" if x["met"] else "MISSED"
@@ -111,8 +112,9 @@ def markdown(res: dict[str, Any], command: str = "") -> str:
                     verdict += " (bound not yet below target)"
                 val = "n/a" if x["value"] is None else f"{x['value']:.3g}"
                 hi = "n/a" if x["upper_95"] is None else f"{x['upper_95']:.3g}"
-                cells.append(f"{val} / {hi}: {verdict}")
-            lines.append(f"| {s} | " + " | ".join(cells) + " |")
+                bound = f" (<= {100 * x['target']:.0f}%)" if key == "nuisance_rate" else ""
+                cells.append(f"{val} / {hi}{bound}: {verdict}")
+            lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     lines += ["Throughput (fast-time simulator, all strategies of an encounter counted as one encounter):", ""]
     for v, entry in res["variants"].items():

@@ -57,6 +57,18 @@ def test_encounter_metrics_pair_each_equipped_run_with_its_unequipped_run():
     assert not v["risk_ratio"]["met"] and v["nuisance_rate"]["met"] and v["path_extra_median"]["met"]
 
 
+def test_the_other_sets_are_judged_by_the_10_percent_nuisance_target():
+    m = {"risk_ratio": {"value": 0.0, "hi": 0.03}, "los_ratio": {"value": 0.0, "hi": 0.01},
+         "nuisance_rate": {"value": 0.08, "hi": 0.12}, "path_extra_median": 0.0}
+    straight = target_verdicts(m)
+    assert straight["nuisance_rate"]["target"] == 0.05 and not straight["nuisance_rate"]["met"]
+    for variant in ("manoeuvring", "degraded"):
+        v = target_verdicts(m, variant)
+        assert v["nuisance_rate"]["target"] == 0.10
+        assert v["nuisance_rate"]["met"] and not v["nuisance_rate"]["demonstrated"]
+        assert v["risk_ratio"]["target"] == straight["risk_ratio"]["target"]  # the rest is the same
+
+
 def test_table1_row_and_the_density_where_success_drops():
     def recs(n, ok):
         return [{"runs": {"optimal": _run(success=i < ok, path_length_m=1200.0)}} for i in range(n)]

@@ -86,13 +86,25 @@ def encounter_metrics(records: Sequence[dict[str, Any]], strategy: str, baseline
 
 #: Issue targets (straight intruders, ideal surveillance).
 TARGETS = {"risk_ratio": 0.01, "los_ratio": 0.05, "nuisance_rate": 0.05, "path_extra_median": 0.03}
+#: The nuisance target of the other encounter sets (manoeuvring intruders, degraded
+#: surveillance); the safety and path targets are the same for every set.
+NUISANCE_TARGET_OTHER_SETS = 0.10
 
 
-def target_verdicts(m: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """Each target: the point value, the bound that decides it (upper 95 % bound for rates),
-    and ``met`` (point value within target), ``demonstrated`` (upper bound within target)."""
+def targets_for(variant: str = "straight") -> dict[str, float]:
+    """The targets an encounter set is judged by: :data:`TARGETS`, with the nuisance target of
+    :data:`NUISANCE_TARGET_OTHER_SETS` for every set but ``straight``."""
+    if variant == "straight":
+        return dict(TARGETS)
+    return {**TARGETS, "nuisance_rate": NUISANCE_TARGET_OTHER_SETS}
+
+
+def target_verdicts(m: dict[str, Any], variant: str = "straight") -> dict[str, dict[str, Any]]:
+    """Each target of the set ``variant`` (:func:`targets_for`): the point value, the bound that
+    decides it (upper 95 % bound for rates), and ``met`` (point value within target),
+    ``demonstrated`` (upper bound within target)."""
     out: dict[str, dict[str, Any]] = {}
-    for key, target in TARGETS.items():
+    for key, target in targets_for(variant).items():
         v = m[key]
         if isinstance(v, dict):
             value, hi = v["value"], v["hi"]
@@ -172,4 +184,4 @@ def breakdown_density(rows: dict[tuple[int, int], dict[str, dict[str, Any]]], st
     return out
 
 
-__all__ = ["TARGETS", "breakdown_density", "encounter_metrics", "oracle_row", "table1_row", "target_verdicts"]
+__all__ = ["NUISANCE_TARGET_OTHER_SETS", "TARGETS", "breakdown_density", "encounter_metrics", "oracle_row", "table1_row", "target_verdicts", "targets_for"]
