@@ -218,6 +218,11 @@ class PlannerConfig:
     # going. Radar tracks, stationary tracks and crewed traffic under safety.crewed_volume (a
     # wider volume needs the longer manoeuvre) trigger within the whole look-ahead.
     manoeuvre_within_s: float | None = 35.0
+    # The trigger for a moving ADS-B track (judged by the main volume, not stale) counts the
+    # uncertainty grown since its last report (tracking.coast_sigma_growth_mps) for at most this
+    # many seconds: the report interval, so that a missed report alone does not start a manoeuvre
+    # (a plan is still built, kept and re-planned with all of it). null: all of it.
+    alert_coast_cap_s: float | None = 1.0
     sigma_factor: float = 2.0  # the volume is inflated by this many track 1-sigma uncertainties
     commit_extra_m: float = 20.0  # a new plan must clear a volume inflated this much more (margin hysteresis)...
     commit_growth_mps: float = 1.0  # ... plus this much per second of prediction (track velocity error)
@@ -259,6 +264,8 @@ class PlannerConfig:
                f"must be a finite number >= 0, got {self.alert_margin_m}")
         _check(self.keep_margin_m >= 0 and math.isfinite(self.keep_margin_m), "keep_margin_m",
                f"must be a finite number >= 0, got {self.keep_margin_m}")
+        _check(self.alert_coast_cap_s is None or (self.alert_coast_cap_s >= 0 and math.isfinite(self.alert_coast_cap_s)),
+               "alert_coast_cap_s", f"must be a finite number >= 0 (or null: no cap), got {self.alert_coast_cap_s}")
         _check(self.manoeuvre_within_s is None or (self.manoeuvre_within_s > 0 and math.isfinite(self.manoeuvre_within_s)),
                "manoeuvre_within_s", f"must be a finite number > 0 (or null: the look-ahead), got {self.manoeuvre_within_s}")
         _check(

@@ -56,6 +56,9 @@ planner:
   manoeuvre_within_s: 35.0    # ...and, for moving ADS-B traffic, only once that entry is this close
                               #   (an advisory before; null: the whole look-ahead; radar tracks,
                               #   obstacles and crewed traffic under safety.crewed_volume keep it)
+  alert_coast_cap_s: 1.0      # ...counting a moving ADS-B track's uncertainty growth since its last report
+                              #   for at most this long (the report interval: a missed report alone starts
+                              #   no manoeuvre) until it goes stale; plans keep all of it. null: no cap
   keep_margin_m: 15.0         # optimal keeps an active plan while it stays out of RS + sigma_factor*sigma + this
                               #   (0: the alert volume); new plans still clear margin_m (+ commit margins)
   sigma_factor: 2.0           # the safety volume is inflated by this many track 1-sigma uncertainties

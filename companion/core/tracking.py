@@ -40,6 +40,8 @@ be equal never merge):
 - Uncertainty (1-sigma, metres) at ``now``: ``sigma = sigma_ref + coast_sigma_growth_mps * age``
   where ``age = now - t_ref``; ``sigma_ref = position_sigma_m`` (doubled while a position-only
   track has no velocity estimate yet). Declared/observed stationary tracks do not grow.
+  ``TrackSet.sigma_report_m`` is ``sigma_ref`` (the planner's manoeuvre trigger caps the growth:
+  ``planner.alert_coast_cap_s``).
   A track is ``stale`` (coasting) once ``age > stale_after_s`` and dropped once
   ``age > drop_after_s``.
 - Own echo: ADS-B reports with our ICAO (``tracking.own_icao``), or ADS-B reports co-located
@@ -207,8 +209,9 @@ class TrackSet:
     ``ADSB_EMITTER_TYPE`` (0..255 as MAVLink carries it) of the latest report folded into an
     ADS-B track, ``-1`` for radar tracks and reports without one (omitted by a caller: all
     ``-1``); ``updates`` (n,) int64, the reports folded into the track since it was (re)started
-    (omitted by a caller: :data:`MATURE_UPDATES`, "settled"). The arrays are copies: the caller
-    may keep them.
+    (omitted by a caller: :data:`MATURE_UPDATES`, "settled"); ``sigma_report_m`` (n,) the 1-sigma
+    uncertainty the track had at its last accepted report, ``sigma_m`` without the coasting growth
+    since (omitted by a caller: ``sigma_m``). The arrays are copies: the caller may keep them.
     """
 
     t_s: float
@@ -225,8 +228,11 @@ class TrackSet:
     # about it; __post_init__ makes it an (n,) array of -1 ("not reported").
     emitter_type: NDArray[np.int16] | None = None
     updates: NDArray[np.int64] | None = None
+    sigma_report_m: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
+        if self.sigma_report_m is None:
+            object.__setattr__(self, "sigma_report_m", np.asarray(self.sigma_m, dtype=np.float64).copy())
         if self.emitter_type is None:
             object.__setattr__(self, "emitter_type", np.full(self.ids.shape[0], NO_EMITTER_TYPE, dtype=np.int16))
         if self.updates is None:
@@ -904,6 +910,7 @@ class Tracker:
             age_s=age_c,
             emitter_type=self._emitter[:n].copy(),
             updates=self._i[:n, self._UPD].copy(),
+            sigma_report_m=f[:, self._SIG].copy(),
         )
 
 

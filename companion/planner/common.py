@@ -103,6 +103,8 @@ class TrackArrays:
         self.pos = np.asarray(tracks.pos_ned, float).reshape(-1, 3)[sel]
         self.vel = np.asarray(tracks.vel_ned, float).reshape(-1, 3)[sel]
         self.sigma = np.asarray(tracks.sigma_m, float)[sel]
+        self.sigma_report = np.asarray(tracks.sigma_report_m, float)[sel]
+        self.stale = np.asarray(tracks.stale)[sel]
         self.stationary = np.asarray(tracks.stationary)[sel]
         # ADSB_EMITTER_TYPE per track (tracking.NO_EMITTER_TYPE for radar and unknown)
         self.emitter_type = np.asarray(tracks.emitter_type)[sel]

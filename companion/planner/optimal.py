@@ -18,7 +18,10 @@ predicted pass between the two is a traffic advisory without a manoeuvre, which 
 the nuisance rate counted. For moving ADS-B traffic judged by the main volume the alert must
 also come within ``planner.manoeuvre_within_s`` (35 s) rather than ``H``: an advisory first, a
 manoeuvre at about the corrective level, by when a turning or climbing intruder has shown it
-(radar tracks, obstacles and crewed traffic under ``safety.crewed_volume`` keep ``H``). No
+(radar tracks, obstacles and crewed traffic under ``safety.crewed_volume`` keep ``H``), and
+its alert volume counts the uncertainty grown since its last report for at most
+``planner.alert_coast_cap_s`` (1 s, the report interval) until it is stale: a missed report
+alone starts no manoeuvre (``TrackSet.sigma_report_m``). No
 entry, or no plan and no alert: action ``none``. Plans, and
 keeping and restoring them, use ``margin_m`` throughout.
 
@@ -1035,22 +1038,30 @@ class OptimalPlanner:
         """Whether the nominal trajectory (row 0 of ``segs``, already known to enter the volume
         inflated by ``margin_m``) enters, within ``H``, the smaller *alert* volume: inflated by
         the tracks' uncertainty plus ``planner.alert_margin_m`` only -- and, for a moving ADS-B
-        track judged by the main volume, within ``planner.manoeuvre_within_s`` rather than ``H``.
+        track judged by the main volume, within ``planner.manoeuvre_within_s`` rather than ``H``,
+        with its coasting growth capped at ``planner.alert_coast_cap_s`` while it is not stale.
         A predicted pass outside either is a traffic advisory (reported as a threat) but no
         manoeuvre."""
         pc = self.cfg.planner
         within = self.horizon_s if pc.manoeuvre_within_s is None else min(self.horizon_s, pc.manoeuvre_within_s)
-        if pc.alert_margin_m >= pc.margin_m and within >= self.horizon_s:
+        if pc.alert_margin_m >= pc.margin_m and within >= self.horizon_s and pc.alert_coast_cap_s is None:
             return True
         # A young radar track (fewer than three reports) has a velocity from two positions whose
         # error (sqrt(2) sigma / dt per axis) the sigma term does not cover: its alert uses the
         # plan's margin, so a pop-up is avoided at its second report, not its third.
         allowance = np.where(ta.young, pc.margin_m, pc.alert_margin_m)
-        clr = self._clearance(segs.take(np.zeros(1, np.int64)), ta, ta.inflate + allowance)
         # waiting buys information only about traffic that reports its own velocity and may
         # manoeuvre; a radar track (noisy, perhaps a pop-up), an obstacle, or a crewed aircraft
         # kept out of the wider cylinder (a longer manoeuvre) is acted on within the look-ahead
-        limit = np.where(ta.is_radar | ta.stationary | (ta.volume_class != 0), self.horizon_s, within)
+        acts_now = ta.is_radar | ta.stationary | (ta.volume_class != 0)
+        limit = np.where(acts_now, self.horizon_s, within)
+        inflate = ta.inflate
+        if pc.alert_coast_cap_s is not None:
+            # a missed report alone does not start a manoeuvre: the coasting growth counts for at
+            # most alert_coast_cap_s (the report interval) until the track goes stale
+            capped = np.minimum(ta.sigma, ta.sigma_report + self.cfg.tracking.coast_sigma_growth_mps * pc.alert_coast_cap_s)
+            inflate = np.where(~acts_now & ~ta.stale, pc.sigma_factor * capped, ta.inflate)
+        clr = self._clearance(segs.take(np.zeros(1, np.int64)), ta, inflate + allowance)
         return bool((clr.track_entry_s[0] <= limit).any())
 
     def _remaining_plan(self) -> AvoidancePlan | None:

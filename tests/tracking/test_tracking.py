@@ -92,6 +92,21 @@ def test_uncertainty_grows_while_coasting_then_stale_then_dropped() -> None:
     assert tr.counters["created"] == 2
 
 
+def test_the_uncertainty_at_the_last_report_is_exposed_without_the_coasting_growth() -> None:
+    # TrackSet.sigma_report_m: what the last accepted report carried (the planner's manoeuvre
+    # trigger caps the growth from it, see planner.alert_coast_cap_s)
+    tr = Tracker(CFG)
+    tr.update(adsb(0.0), now=0.0)
+    for t in (0.0, 1.0, 2.5):
+        ts = tr.predict(t)
+        assert ts.sigma_report_m[0] == pytest.approx(CFG.position_sigma_m)
+        assert ts.sigma_m[0] == pytest.approx(CFG.position_sigma_m + t * CFG.coast_sigma_growth_mps)
+    # a TrackSet built by hand has no coasting: the report's sigma is the sigma
+    ts = tr.predict(1.0)
+    hand = dataclasses.replace(ts, sigma_report_m=None)
+    np.testing.assert_array_equal(hand.sigma_report_m, ts.sigma_m)
+
+
 def test_report_refreshes_and_resets_uncertainty() -> None:
     tr = Tracker(CFG)
     tr.update(adsb(0.0, n=1000.0), now=0.0)
