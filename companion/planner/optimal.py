@@ -456,9 +456,10 @@ class OptimalPlanner:
             return Manoeuvre.DOWN if h0 > 0 else Manoeuvre.UP
         return Manoeuvre.LEFT if y0 > 0 else Manoeuvre.RIGHT
 
-    def _escape_candidates(self, own: OwnState, frame: RouteFrame, s0: float, y0: float, h0: float, v: float) -> list[_Cand]:
+    def _escape_candidates(self, own: OwnState, route: RouteContext, frame: RouteFrame, s0: float, y0: float, h0: float,
+                           v: float) -> list[_Cand]:
         """Heading escapes: from the ownship, a turn of each of ``planner.escape_turns_deg``
-        either side of its current course (the route's direction when it hardly moves), held for
+        either side of its current course (:func:`common.own_course`), held for
         each of ``planner.escape_hold_s`` seconds at ``v`` to an escape point, level or with the
         first altitude offset either way, then back onto the route with the usual lead. The
         escape point is a knot like any other (route frame ``(s, y)`` by projection), so the
@@ -468,14 +469,9 @@ class OptimalPlanner:
         pc = self.cfg.planner
         rs = self.volume.horizontal_extent_m
         ext = self.volume.vertical_extent_m
-        cruise = self.limits.cruise_speed_mps
         D = v * self.horizon_s
-        vn, ve = float(own.vel_ned[0]), float(own.vel_ned[1])
-        if math.hypot(vn, ve) > 1.0:
-            course = math.atan2(ve, vn)
-        else:
-            d = frame.dir[int(frame.leg_index(np.asarray(s0)))]
-            course = math.atan2(float(d[1]), float(d[0]))
+        c, _ = own_course(own, route, self.limits)
+        course = math.atan2(float(c[1]), float(c[0]))
         dh_opts = [0.0]
         if pc.altitude_offsets_extent:
             step = min(pc.altitude_offsets_extent) * ext
@@ -495,13 +491,20 @@ class OptimalPlanner:
                         s_rej = max(sE, s0) + back
                         if s_rej > frame.length_m - 1.0:
                             continue  # no room to come back before the route ends (as for the family)
-                        knots: list[tuple[float, float, float, float | None]] = [(sE, yE, hE, None), (s_rej, 0.0, 0.0, None)]
-                        if abs(self._v_force - cruise) > 0.5:
-                            knots[0] = (*knots[0][:3], cruise)  # the vehicle holds a speed an earlier plan set
+                        knots = self._at_cruise([(sE, yE, hE, None), (s_rej, 0.0, 0.0, None)], self._v_force)
                         cost = L + math.hypot(s_rej - sE, yE) - (s_rej - s0) + ALT_WEIGHT * abs(hE - h0)
                         side = 1 if yE > OFFSET_EPS_M else (-1 if yE < -OFFSET_EPS_M else 0)
                         out.append(_Cand(tuple(knots), side, self._kind(knots, y0, h0, None, rs, ext), s_rej <= s0 + D, cost))
         return out
+
+    def _at_cruise(self, knots: list, v_force: float) -> list:  # noqa: ANN001
+        """``knots`` (route frame ``(s, y, h, speed_mps | None)``), with cruise commanded at the
+        first knot when the vehicle holds another speed an earlier plan set (``v_force``, m/s) and
+        that knot sets none: a candidate without a speed change flies at cruise."""
+        cruise = self.limits.cruise_speed_mps
+        if knots and knots[0][3] is None and abs(v_force - cruise) > 0.5:
+            return [(*knots[0][:3], cruise), *knots[1:]]
+        return knots
 
     def _plan_offsets(self, frame: RouteFrame) -> tuple[list[float], list[float]]:
         """Lateral and vertical offsets (route frame) of the active plan's remaining waypoints."""
@@ -607,9 +610,7 @@ class OptimalPlanner:
             if spd_used is not None and not rejoins:
                 return  # a speed change that only defers the conflict past the window
             kind = self._kind(knots, y0, h0, spd_used, rs, ext)
-            if knots[0][3] is None and abs(v_force - cruise) > 0.5:
-                # the vehicle holds a speed an earlier plan set: command cruise explicitly
-                knots[0] = (*knots[0][:3], cruise)
+            knots = self._at_cruise(knots, v_force)
             if side < 0:
                 cost += 1.0  # ties go right (rules of the air)
             out.append(_Cand(tuple(knots), side, kind, rejoins, cost))
@@ -744,7 +745,6 @@ class OptimalPlanner:
         costed like the fixed family's (extra path, altitude change, no rejoin inside the
         window), sided by its first offset."""
         rs, ext = self.volume.horizontal_extent_m, self.volume.vertical_extent_m
-        cruise = self.limits.cruise_speed_mps
         s_l, y_l, h_l = knots[-1][:3]
         s_rej = s_l + self._lead(y_l, h_l, v)
         if abs(y_l) > OFFSET_EPS_M or abs(h_l) > OFFSET_EPS_M:
@@ -759,8 +759,7 @@ class OptimalPlanner:
         side = next((1 if k[1] > 0 else -1 for k in knots if abs(k[1]) > OFFSET_EPS_M), 0)
         if side < 0:
             cost += 1.0  # ties go right (rules of the air)
-        if abs(self._v_force - cruise) > 0.5:
-            knots = [(*knots[0][:3], cruise), *knots[1:]]  # the vehicle holds a speed an earlier plan set
+        knots = self._at_cruise(knots, self._v_force)
         return _Cand(tuple(knots), side, self._kind(knots, y0, h0, None, rs, ext), rejoins, cost)
 
     # ---------------------------------------------------------------- evaluation
@@ -877,7 +876,7 @@ class OptimalPlanner:
             # obstacles: a young radar track is not yet known to be stationary, but its speed
             # says so (noise gives it 0.6-1.7 m/s), and turning back in a field only meets the
             # field again
-            if add(self._escape_candidates(own, frame, s0, y0, h0, v)):
+            if add(self._escape_candidates(own, route, frame, s0, y0, h0, v)):
                 self.counters["escapes"] += 1
         total = sum(len(st.cands) for st in stages)
         self.last_candidates = total
