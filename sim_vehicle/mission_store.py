@@ -11,7 +11,8 @@
     0 means "none" (after MISSION_CLEAR_ALL, or before a mission was started), and making a DO
     command current moves on to the next nav command.
   - items are stored the way ``AP_Mission`` stores them: coordinates as int32 degE7, the altitude
-    reference as a flag, so frames come back without the ``_INT`` suffix (6 -> 3, 5 -> 0,
+    as int32 cm truncated from a float32 product and read back in float32 (:func:`ap_stored_alt_m`:
+    80.2 m comes back as 80.18999481 m, as on ArduPlane 4.7 SITL), the altitude reference as a flag, so frames come back without the ``_INT`` suffix (6 -> 3, 5 -> 0,
     11 -> 10) and positionless commands (DO_CHANGE_SPEED ...) as frame 0; NaN params as 0.
 ``px4``:
   - no home item: seq 0 is the first real item.
@@ -28,6 +29,7 @@ Items are :class:`companion.core.model.MissionItem` in wire numbering. This modu
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import replace
 
 from companion.core.geo import GeoOrigin, local_to_geodetic
@@ -104,15 +106,32 @@ def _degE7(deg: float) -> float:
     return int(round(deg * 1e7)) / 1e7 if math.isfinite(deg) else deg
 
 
+def _f32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def ap_stored_alt_m(alt_m: float) -> float:
+    """The altitude ArduPilot reports back for a MISSION_ITEM_INT ``z`` of ``alt_m``, in m.
+
+    ``AP_Mission`` converts it to ``Location.alt`` (int32 cm) as ``z * 100.0f`` in float32,
+    truncated toward zero as C does, and reports ``alt * 0.01f`` in float32. Both float32 steps
+    are a float32 rounding of an exact double product, which is what :func:`_f32` of the double
+    product gives."""
+    if not math.isfinite(alt_m):
+        return alt_m
+    cm = math.trunc(_f32(_f32(alt_m) * _f32(100.0)))
+    return _f32(cm * _f32(0.01))
+
+
 def stored_form(item: MissionItem, flavour: Flavour) -> MissionItem:
     """``item`` as the flavour's storage keeps it (see the module doc); ``current`` cleared."""
     if flavour == "ardupilot":
-        if item.command in NAV_COMMANDS and item.command != MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            frame = AP_FRAME_REPORTED.get(item.frame, item.frame)
-        else:
-            frame = MAV_FRAME_GLOBAL  # no location: AP_Mission has no frame to report
+        located = item.command in NAV_COMMANDS and item.command != MAV_CMD_NAV_RETURN_TO_LAUNCH
+        # no location: AP_Mission has no frame to report
+        frame = AP_FRAME_REPORTED.get(item.frame, item.frame) if located else MAV_FRAME_GLOBAL
         p = [0.0 if math.isnan(v) else v for v in (item.param1, item.param2, item.param3, item.param4)]
         return replace(item, frame=frame, current=0, lat_deg=_degE7(item.lat_deg), lon_deg=_degE7(item.lon_deg),
+                       alt_m=ap_stored_alt_m(item.alt_m) if located else item.alt_m,
                        param1=p[0], param2=p[1], param3=p[2], param4=p[3])
     return replace(item, frame=INT_FRAME.get(item.frame, item.frame), current=0, lat_deg=_degE7(item.lat_deg),
                    lon_deg=_degE7(item.lon_deg))

@@ -273,7 +273,27 @@ def prepare_for_upload(
 
 
 FLOAT32_TOL_DEG = 1e-5  # > half a float32 ulp of any longitude (7.6e-6 deg): legacy MISSION_ITEM
-ALT_TOL_M = 0.01 + 1e-6  # ArduPilot stores altitude in cm (int32): "to the cm"
+ALT_TOL_M = 0.01  # ArduPilot stores altitude in whole cm (int32), truncated: see alt_tolerance_m
+
+
+def float32_ulp(x: float) -> float:
+    """The spacing of float32 values at ``x`` (the wire's precision for a float field), in the
+    units of ``x``; that of 1.0 for ``|x| < 1``."""
+    _, exp = math.frexp(max(abs(x), 1.0))
+    return math.ldexp(1.0, exp - 24)
+
+
+def alt_tolerance_m(alt_m: float) -> float:
+    """How far a read-back altitude may lie from the ``alt_m`` sent and still be the same item.
+
+    ArduPilot's ``AP_Mission`` stores MISSION_ITEM_INT's float32 ``z`` as
+    ``int32(z * 100.0f)`` cm, computed in float32 and truncated toward zero, and reports it back
+    as ``cm * 0.01f``. A value whose float32 lies just below a whole cm therefore comes back a
+    whole cm lower, and the float32 roundings on the way add up to about two ulps: ArduPlane 4.7
+    SITL stores 80.2 m and reports 80.18999481 m (1.0005 cm less; reference values in
+    ``tests/mission_protocol/test_ardupilot_safety.py``). PX4 keeps the float32 itself. So the
+    tolerance is a cm plus three float32 ulps of the altitude."""
+    return ALT_TOL_M + 3.0 * float32_ulp(alt_m)
 
 
 def _same_param(a: float, b: float) -> bool:
@@ -288,7 +308,7 @@ def item_difference(sent: MissionItem, got: MissionItem, *, loose: bool = False)
     (:func:`frames_equivalent`), and not at all for commands without a position (whose x/y/z are
     not compared either); coordinates as degE7 integers (what every autopilot stores), or to
     1e-5 deg when ``loose`` (the item came back as a float32 legacy MISSION_ITEM); altitude to
-    the cm; params to float32 precision with NaN equal to NaN. ``current``/``autocontinue`` are
+    the truncated cm (:func:`alt_tolerance_m`); params to float32 precision with NaN equal to NaN. ``current``/``autocontinue`` are
     not compared (the vehicle owns the current flag)."""
     if sent.command != got.command:
         return f"command sent {sent.command}, vehicle has {got.command}"
@@ -302,8 +322,8 @@ def item_difference(sent: MissionItem, got: MissionItem, *, loose: bool = False)
             same = abs(a - b) <= FLOAT32_TOL_DEG if loose else round(a * 1e7) == round(b * 1e7)
             if not same:
                 return f"{name} sent {a:.7f}, vehicle has {b:.7f}"
-        if not abs(sent.alt_m - got.alt_m) <= (0.05 if loose else ALT_TOL_M):
-            return f"alt_m sent {sent.alt_m:.2f}, vehicle has {got.alt_m:.2f}"
+        if not abs(sent.alt_m - got.alt_m) <= (0.05 if loose else alt_tolerance_m(sent.alt_m)):
+            return f"alt_m sent {sent.alt_m:.3f}, vehicle has {got.alt_m:.3f}"
     for name in ("param1", "param2", "param3", "param4"):
         a, b = getattr(sent, name), getattr(got, name)
         if not _same_param(a, b):
@@ -1399,5 +1419,6 @@ __all__ = [
     "ClearTransfer", "DownloadResult", "DownloadTransfer", "Flavour", "MissionError", "MissionErrorReason",
     "Peer", "SetCurrentTransfer", "State", "Timing", "Transfer", "UploadAndVerify", "UploadResult",
     "UploadTransfer", "VerifiedUpload", "WritePlan", "WriteSteps", "compare_missions", "frames_equivalent",
-    "item_difference", "plan_writes", "prepare_for_upload", "reason_for_ack", "validate_mission",
+    "alt_tolerance_m", "float32_ulp", "item_difference", "plan_writes", "prepare_for_upload", "reason_for_ack",
+    "validate_mission",
 ]

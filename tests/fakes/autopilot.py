@@ -4,7 +4,8 @@
 checked on its SITL): MISSION_COUNT truncates at once and items are stored as they arrive (not
 atomic); MISSION_WRITE_PARTIAL_LIST replaces ``start..end`` in place, ``end`` at most the item
 count (one append), MAV_MISSION_ERROR beyond; items are requested with the legacy
-MISSION_REQUEST; the stored frame keeps only the altitude reference, so downloads report
+MISSION_REQUEST; altitudes are stored as whole cm truncated from a float32 product (80.2 m comes
+back as 80.18999 m); the stored frame keeps only the altitude reference, so downloads report
 5 -> 0, 6 -> 3, 11 -> 10, and commands without a position come back in frame 0 with x/y/z 0; a
 missing item is re-requested after 1 s, the upload is cancelled after 8 s without an item, a
 duplicate item is answered with MISSION_ACK(INVALID_SEQUENCE) and the transfer continues, item 0
@@ -26,6 +27,8 @@ import itertools
 import random
 from collections.abc import Callable
 from dataclasses import replace
+
+import numpy as np
 
 from companion.mavlink import codec
 from companion.mavlink.codec import (
@@ -148,7 +151,9 @@ class FakeAutopilot:
             return item
         if item.command not in _POSITIONAL:
             return replace(item, frame=0, lat_deg=0.0, lon_deg=0.0, alt_m=0.0)
-        return replace(item, frame=_AP_FRAME.get(item.frame, item.frame))
+        # AP_Mission: int32 cm truncated from float32(z) * 100.0f, reported as cm * 0.01f (float32)
+        cm = int(np.float32(item.alt_m) * np.float32(100.0))
+        return replace(item, frame=_AP_FRAME.get(item.frame, item.frame), alt_m=float(np.float32(cm) * np.float32(0.01)))
 
     def _ack(self, code: int) -> Message:
         return self._to(MissionAck, type=code)

@@ -17,7 +17,9 @@ from companion.mavlink.mission_protocol import (
     MissionErrorReason,
     UploadAndVerify,
     WritePlan,
+    alt_tolerance_m,
     compare_missions,
+    float32_ulp,
     frames_equivalent,
     item_difference,
     plan_writes,
@@ -71,11 +73,43 @@ def test_positionless_commands_ignore_frame_and_coordinates_but_not_params():
     assert item_difference(speed(3, 15.0), speed(3, 12.0)) == "param2 sent 15, vehicle has 12"
 
 
+#: (sent, reported back) by ArduPlane 4.7 SITL for MISSION_ITEM_INT waypoints in frame 6,
+#: measured by uploading and downloading them: AP_Mission truncates float32(z) * 100.0f to whole
+#: cm, so a float32 just below a cm comes back a cm lower, plus a float32 ulp from cm * 0.01f.
+ARDUPLANE_ALT_READBACK_M = (
+    (80.2, 80.18999481201172),    # 1.0005 cm: failed the lane's overtaking upload with a 1 cm tolerance
+    (80.195, 80.18999481201172),
+    (34.94, 34.93000030517578),
+    (71.27, 71.26000213623047),
+    (150.9, 150.88999938964844),
+    (152.65, 152.63999938964844),
+    (120.3, 120.29999542236328),
+    (183.24, 183.239990234375),
+    (80.21, 80.20999908447266),
+    (93.69951348527886, 93.68999481201172),
+    (192.70976784823856, 192.6999969482422),
+)
+
+
+@pytest.mark.parametrize(("sent_m", "reported_m"), ARDUPLANE_ALT_READBACK_M)
+def test_an_altitude_as_ardupilot_truncates_it_to_the_cm_is_the_same_item_but_more_is_not(sent_m, reported_m):
+    a = wp(1, -35.36, 149.165, sent_m)
+    assert item_difference(a, replace(a, frame=3, alt_m=reported_m)) is None
+    assert item_difference(a, replace(a, frame=3, alt_m=sent_m - 0.011)) is not None
+    assert item_difference(a, replace(a, frame=3, alt_m=sent_m + 0.011)) is not None
+
+
+def test_the_altitude_tolerance_is_a_cm_plus_three_float32_ulps():
+    assert float32_ulp(80.2) == 2.0 ** -17 and float32_ulp(0.3) == 2.0 ** -23 and float32_ulp(-600.0) == 2.0 ** -14
+    assert alt_tolerance_m(80.2) == 0.01 + 3 * 2.0 ** -17
+    assert alt_tolerance_m(5000.0) < 0.0115  # float32 is 0.5 mm apart at 5 km: still "to the cm"
+
+
 def test_coordinates_compare_as_degE7_integers_altitude_to_the_cm_nan_equals_nan():
     a = replace(wp(1, 47.1234567, 8.7654321, 100.0), param4=math.nan)
     assert item_difference(a, replace(a, lat_deg=47.12345674, alt_m=100.004)) is None  # same degE7, same cm
     assert item_difference(a, replace(a, lat_deg=47.1234568)) is not None  # one degE7 unit off
-    assert item_difference(a, replace(a, alt_m=100.02)) == "alt_m sent 100.00, vehicle has 100.02"
+    assert item_difference(a, replace(a, alt_m=100.02)) == "alt_m sent 100.000, vehicle has 100.020"
     assert item_difference(a, replace(a, param4=0.0)) == "param4 sent nan, vehicle has 0"
     assert item_difference(replace(a, param4=0.0), a) == "param4 sent 0, vehicle has nan"
 
@@ -115,7 +149,7 @@ def test_a_failed_verify_never_made_the_avoidance_current():
     t = UploadAndVerify(new, peer(), TIMING, current_seq=2, last_known_good=old, restore_current_seq=2)
     Pump(v).run(t)
     assert t.error.reason is R.VERIFY_MISMATCH and t.error.restored is True
-    assert "item 2: alt_m sent 100.00, vehicle has 103.00" in t.error.detail
+    assert "item 2: alt_m sent 100.000, vehicle has 103.000" in t.error.detail
     assert "set current" not in t.phases_log  # the forward run never reached the set-current
     assert compare_missions(old, v.mission, flavour=AP) is None and v.current_seq == 2
 

@@ -65,7 +65,7 @@ def test_verify_detects_mismatch_and_restores_last_known_good():
     t = UploadAndVerify(new, peer(), TIMING, last_known_good=old)
     Pump(v).run(t)
     err = t.error
-    assert err.reason is R.VERIFY_MISMATCH and "item 2: alt_m sent 101.00, vehicle has 106.00" in err.detail
+    assert err.reason is R.VERIFY_MISMATCH and "item 2: alt_m sent 101.000, vehicle has 106.000" in err.detail
     assert err.restored is True
     assert same(old, v.mission)
     assert t.phases_log == ["upload", "verify", "restore upload", "restore verify"]

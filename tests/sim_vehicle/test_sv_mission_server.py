@@ -385,3 +385,26 @@ def test_ardupilot_set_current_on_a_speed_change_in_auto_starts_it_and_flies_the
     sim = VehicleSim(sc, flavour="ardupilot")  # starts in AUTO: a running mission
     sim.step(1.0)
     assert sim.set_current(2) and sim.current_seq == 3 and sim.speed_target_mps == 26
+
+
+def test_ardupilot_stores_altitudes_as_arduplane_sitl_reports_them_bit_for_bit():
+    from tests.mission_protocol.test_ardupilot_safety import ARDUPLANE_ALT_READBACK_M
+
+    for sent_m, reported_m in ARDUPLANE_ALT_READBACK_M:
+        assert ms.ap_stored_alt_m(sent_m) == reported_m, sent_m
+        stored = ms.stored_form(wp(1, 100.0, 0.0, sent_m, frame=6), "ardupilot")
+        assert stored.alt_m == reported_m and stored.frame == 3
+    assert ms.ap_stored_alt_m(-12.345) == pytest.approx(-12.34, abs=1e-6)  # C truncates toward zero
+    speed = MissionItem(seq=2, command=178, frame=2, param2=15.0, alt_m=80.2)
+    assert ms.stored_form(speed, "ardupilot").alt_m == 80.2  # no location, no altitude conversion
+    assert ms.stored_form(wp(1, 100.0, 0.0, 80.2, frame=6), "px4").alt_m == 80.2  # PX4 keeps the float32
+
+
+def test_every_altitude_ardupilot_stores_verifies_as_the_one_sent():
+    from companion.mavlink.mission_protocol import item_difference
+
+    # every cm boundary from -50 m to 1,000 m, and 1 um either side of it, as the planner's floats
+    for cm in range(-5_000, 100_001, 7):
+        for alt_m in (cm / 100.0, cm / 100.0 - 1e-6, cm / 100.0 + 1e-6):
+            sent = wp(1, 100.0, 0.0, alt_m, frame=6)
+            assert item_difference(sent, ms.stored_form(sent, "ardupilot")) is None, alt_m

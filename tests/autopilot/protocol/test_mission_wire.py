@@ -71,8 +71,10 @@ def test_ardupilot_partial_writes_frames_and_truncation_on_the_real_autopilot(tm
             await _wait_ready(link, time.monotonic() + 90.0)
             peer = link.peer()
             home = wp(0, *HOME_AP, frame=0)
-            operator = renumber([home, wp(0, -35.3612, 149.1652, 60, command=22, param1=15.0),
-                                 wp(0, -35.3502592, 149.1678704, 100),
+            # 80.2 and 34.94 m come back a cm lower (AP_Mission truncates float32 z * 100 to cm):
+            # still the same items by meaning (mission_protocol.alt_tolerance_m).
+            operator = renumber([home, wp(0, -35.3612, 149.1652, 80.2, command=22, param1=15.0),
+                                 wp(0, -35.3502592, 149.1678704, 34.94),
                                  MissionItem(seq=0, command=178, frame=2, param1=0.0, param2=15.0, param3=-1.0),
                                  wp(0, -35.3472, 149.1708, 100), wp(0, -35.3452, 149.1758, 100)])
             t = UploadAndVerify(operator, peer, TIMING)  # nothing known about the vehicle: a full upload
@@ -82,10 +84,11 @@ def test_ardupilot_partial_writes_frames_and_truncation_on_the_real_autopilot(tm
             # ArduPilot reports 6 as 3 and the speed change in frame 0: the same mission by meaning.
             assert [it.frame for it in got[1:]] == [3, 3, 0, 3, 3]
             assert compare_missions(operator, got, flavour=Flavour.ARDUPILOT) is None
+            assert round(got[1].alt_m, 4) == 80.19 and round(got[2].alt_m, 4) == 34.93
 
             # An avoidance spliced in at item 4 while "flying" 4: two inserted waypoints.
-            avoid = renumber(operator[:4] + [wp(0, -35.3490001, 149.1690001, 110),
-                                             wp(0, -35.3480001, 149.1700001, 110)] + operator[4:])
+            avoid = renumber(operator[:4] + [wp(0, -35.3490001, 149.1690001, 152.65),
+                                             wp(0, -35.3480001, 149.1700001, 71.27)] + operator[4:])
             t = UploadAndVerify(avoid, peer, TIMING, current_seq=4, last_known_good=got, restore_current_seq=4)
             await run_transfer(link, t)
             plan = t.result.plan
