@@ -231,6 +231,9 @@ class PlannerConfig:
     # When no candidate of the fixed family resolves the threats, optimal searches a lattice of the
     # predicted free space this far either side of the route for a gap (metres; 0: off).
     gap_search_half_width_m: float = 1500.0
+    # When nothing else is clear, the gap search also tries paths that change height on the way
+    # (levels between the floor and the ceiling, within the climb and descent gradients).
+    gap_search_climb: bool = True
     # When nothing that follows the route is clear of a moving threat, optimal also tries heading
     # escapes: turns of these many degrees either side of the current course ([]: off), each held
     # for each of escape_hold_s seconds before rejoining, level or with the altitude offsets' first

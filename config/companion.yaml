@@ -67,6 +67,7 @@ planner:
   commit_guard_fraction: 0.25 # ...and stay clear this fraction of the look-ahead beyond it
   max_side_tracks: 8          # pass sides are remembered against at most this many most imminent threats
   gap_search_half_width_m: 1500.0 # no fixed candidate resolves the threats: search the predicted free space this far either side of the route (0: off; docs/planner.md)
+  gap_search_climb: true         # nothing else clear: also search paths that change height on the way, under one obstacle and over the next (docs/planner.md)
   escape_turns_deg: [45.0, 90.0, 135.0] # nothing that follows the route is clear of a moving threat: also try turning this far from the course, either side ([]: off)
   escape_hold_s: [10.0, 20.0, 30.0]     # ...holding the escape heading this long before rejoining
   rules_of_air:               # give way to crewed traffic as a pilot expects (optimal only; docs/planner.md)

@@ -27,6 +27,10 @@ route ends inside the lattice) and traces the path back (:func:`trace_rows`); it
 shortened by line of sight over the same grid (:func:`shorten`: a segment is kept only if every
 column it crosses is free at both neighbouring rows).
 
+**Climbing search** (:func:`build_levels`, :func:`forward_costs_levels`, :func:`trace_levels`,
+:func:`path_ends_levels`, :func:`shorten_levels`): the same columns and rows over evenly spaced
+constant-height levels, the path changing level between columns within the gradients (below).
+
 **What it promises.** Nothing by itself: the result is a *proposal*. The planner turns it into
 knots and checks it like any other candidate, in continuous time, on the flyable trajectory
 (turn arcs, rate-limited climbs), so a discretisation error can cost a candidate, never
@@ -194,6 +198,8 @@ def forward_costs(free: NDArray[np.bool_], lat: Lattice, *, y0_m: float, max_ste
         best = np.take_along_axis(opts, j_best[None], axis=0)[0]
         out[:, c] = np.where(free[:, c], best, INF)
         back[:, c] = j_best
+        if not np.isfinite(out[:, c]).any():
+            break  # walled off in every grid: nothing beyond is reachable (it stays inf)
     return out, back
 
 
@@ -235,26 +241,153 @@ def shorten(free: NDArray[np.bool_], lat: Lattice, rows: NDArray[np.int64], *, y
     """Line-of-sight shortening of one cell path ``rows`` (columns ``0 .. C-1`` of it) through
     ``free`` (>= C, R): the columns kept as vertices (ascending; the last always). A straight
     segment between two kept vertices crosses only columns that are free at both rows either
-    side of it."""
+    side of it. (:func:`shorten_levels` with one level.)"""
+    return shorten_levels(free[None], lat, np.zeros_like(rows), rows, y0_m=y0_m, level0=0)
+
+
+# ------------------------------------------------------------------ climbing search (levels)
+#
+# The layered search above flies each path at one target height (reached at the climb gradient):
+# it cannot express "down under this, then up over that". The climbing search gives the lattice
+# evenly spaced height *levels* instead (:func:`build_levels`: every layer a constant height,
+# ``dz_m`` apart, the ownship's height among them) and lets the dynamic programme change level
+# between columns by at most the climb / descent gradient allows, so a path is a cell sequence in
+# (column, level, row). Cost: length along plus ``alt_weight`` per metre of height change.
+
+
+def level_steps(*, dz_m: float, ds_m: float, climb_gradient: float, descent_gradient: float) -> tuple[int, int]:
+    """Levels a path may climb / descend per column: ``(up, down)``, each at least 0."""
+    return int(climb_gradient * ds_m / dz_m + 1e-9), int(descent_gradient * ds_m / dz_m + 1e-9)
+
+
+def build_levels(*, s0_m: float, y0_m: float, h0_m: float, lo_h_m: float, hi_h_m: float, dz_m: float, s_end_m: float,
+                 ds_m: float, dy_m: float, half_width_m: float) -> tuple[Lattice, int]:
+    """A lattice whose layers are constant heights ``h0 + k dz`` within ``[lo_h, hi_h]`` (the
+    ownship's height ``h0`` is one of them even when outside the band), and the index of the
+    ownship's level. Columns and rows as :meth:`Lattice.build`."""
+    k_lo = -int(np.floor((h0_m - lo_h_m) / dz_m + 1e-9)) if h0_m > lo_h_m else 0
+    k_hi = int(np.floor((hi_h_m - h0_m) / dz_m + 1e-9)) if hi_h_m > h0_m else 0
+    heights = h0_m + dz_m * np.arange(k_lo, k_hi + 1, dtype=float)
+    flat = Lattice.build(s0_m=s0_m, y0_m=y0_m, h0_m=h0_m, layers_h_m=(h0_m,), s_end_m=s_end_m, ds_m=ds_m, dy_m=dy_m,
+                         half_width_m=half_width_m, climb_gradient=0.0, descent_gradient=0.0)
+    h = np.repeat(heights[:, None], flat.s_m.shape[0], axis=1)
+    return Lattice(s_m=flat.s_m, y_m=flat.y_m, h_m=h, ds_m=flat.ds_m, dy_m=flat.dy_m), -k_lo
+
+
+def forward_costs_levels(free: NDArray[np.bool_], lat: Lattice, *, y0_m: float, level0: int, max_step: int, up: int,
+                         down: int, alt_weight: float) -> tuple[NDArray[np.float64], NDArray[np.int8], NDArray[np.int8]]:
+    """Dynamic programming over each grid of ``free`` ``(P, L, C, R)`` (levels of
+    :func:`build_levels`): ``cost`` (P, L, C, R) of the cheapest forward path from the ownship at
+    ``(s0, level0, y0_m)`` (one column before the first) to each cell (inf: unreachable), and the
+    row step (``-max_step .. max_step``) and level step (``-down .. up``) it arrived by."""
+    P, L, C, R = free.shape
+    ds, dy = lat.ds_m, lat.dy_m
+    dz = float(lat.h_m[1, 0] - lat.h_m[0, 0]) if L > 1 else 0.0
+    r_steps = np.arange(-max_step, max_step + 1)
+    l_steps = np.arange(-down, up + 1)
+    step_len = np.hypot(ds, r_steps * dy)
+    out = np.full((P, L, C, R), INF)
+    back_r = np.zeros((P, L, C, R), np.int8)
+    back_l = np.zeros((P, L, C, R), np.int8)
+    lv = np.arange(L)
+    dl0 = lv - level0
+    ok_l = (dl0 >= -down) & (dl0 <= up)
+    ok_r = np.abs(lat.y_m - y0_m) <= max_step * dy + 1e-9
+    c0 = np.hypot(ds, lat.y_m - y0_m)[None, :] + alt_weight * dz * np.abs(dl0)[:, None]
+    out[:, :, 0] = np.where(free[:, :, 0] & ok_l[None, :, None] & ok_r[None, None, :], c0[None], INF)
+    # separable: the row step's length does not depend on the level step, so the cheapest row
+    # step into each (source level, row) first, then the cheapest level step over those
+    mr, ml = max_step, max(down, up)
+    pad_r = np.full((P, L, R + 2 * mr), INF)
+    pad_m = np.full((P, L + 2 * ml, R), INF)
+    pad_j = np.zeros((P, L + 2 * ml, R), np.int64)
+    l_cost = alt_weight * dz * np.abs(l_steps)
+    for c in range(1, C):
+        pad_r[:, :, mr:mr + R] = out[:, :, c - 1]
+        opts_r = np.stack([pad_r[:, :, mr - dr:mr - dr + R] + step_len[j] for j, dr in enumerate(r_steps)])
+        j_r = np.argmin(opts_r, axis=0)  # (P, L, R): the row step into (source level, r)
+        pad_m[:, ml:ml + L] = np.take_along_axis(opts_r, j_r[None], axis=0)[0]
+        pad_j[:, ml:ml + L] = j_r
+        opts_l = np.stack([pad_m[:, ml - dl:ml - dl + L] + l_cost[i] for i, dl in enumerate(l_steps)])
+        j_l = np.argmin(opts_l, axis=0)  # (P, L, R): the level step into (l, r)
+        best = np.take_along_axis(opts_l, j_l[None], axis=0)[0]
+        src_j = np.take_along_axis(np.stack([pad_j[:, ml - dl:ml - dl + L] for dl in l_steps]), j_l[None], axis=0)[0]
+        out[:, :, c] = np.where(free[:, :, c], best, INF)
+        back_r[:, :, c] = r_steps[src_j]
+        back_l[:, :, c] = l_steps[j_l]
+        if not np.isfinite(out[:, :, c]).any():
+            break  # walled off in every grid: nothing beyond is reachable (it stays inf)
+    return out, back_r, back_l
+
+
+def trace_levels(back_r: NDArray[np.int8], back_l: NDArray[np.int8], c_end: int, l_end: int,
+                 r_end: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The (level, row) of each column ``0 .. c_end`` on the path :func:`forward_costs_levels`
+    found to cell ``(l_end, c_end, r_end)`` of one grid (``back_*`` (L, C, R))."""
+    levels = np.empty(c_end + 1, np.int64)
+    rows = np.empty(c_end + 1, np.int64)
+    lv, r = int(l_end), int(r_end)
+    for c in range(c_end, -1, -1):
+        levels[c], rows[c] = lv, r
+        lv, r = lv - int(back_l[lv, c, r]), r - int(back_r[lv, c, r])
+    return levels, rows
+
+
+def path_ends_levels(cost_to: NDArray[np.float64], lat: Lattice, *, route_length_m: float, rejoin_per_m: float,
+                     late_penalty_m: float, tan_max: float, alt_weight: float) -> list[tuple[int, int, int, int]]:
+    """:func:`path_ends` for the climbing search: ``(grid, level, column, row)`` per grid with a
+    way through. On the route at its end (row ``y = 0``, the level nearest the route's height)
+    when the route ends inside the lattice and that cell is reached; else the cheapest cell of
+    the last column counting the lateral rejoin (as :func:`path_ends`) and ``alt_weight`` per
+    metre back to the route's height."""
+    P, L, C, _ = cost_to.shape
+    y_abs = np.abs(lat.y_m)
+    h_abs = np.abs(lat.h_m[:, -1])
+    c_route_end = int(np.searchsorted(lat.s_m, route_length_m - 0.5 * lat.ds_m))
+    r0, l0 = int(np.argmin(y_abs)), int(np.argmin(h_abs))
+    ends: list[tuple[int, int, int, int]] = []
+    if c_route_end < C - 1:
+        ends = [(p, l0, c_route_end, r0) for p in range(P) if np.isfinite(cost_to[p, l0, c_route_end, r0])]
+    if not ends:
+        late = lat.s_m[-1] + y_abs / tan_max > route_length_m
+        end_cost = (cost_to[:, :, -1] + (rejoin_per_m * y_abs + np.where(late, late_penalty_m, 0.0))[None, None, :]
+                    + alt_weight * h_abs[None, :, None])  # (P, L, R)
+        for p in range(P):
+            k = int(np.argmin(end_cost[p]))
+            if np.isfinite(end_cost[p].flat[k]):
+                ends.append((p, k // end_cost.shape[2], C - 1, k % end_cost.shape[2]))
+    return ends
+
+
+def shorten_levels(free: NDArray[np.bool_], lat: Lattice, levels: NDArray[np.int64], rows: NDArray[np.int64], *,
+                   y0_m: float, level0: int) -> list[int]:
+    """:func:`shorten` for a climbing path through ``free`` ``(L, >= C, R)``: the columns kept as
+    vertices. A straight segment (in row and in height) between two kept vertices crosses only
+    columns free at both rows and both levels either side of it; the gradient of a segment is the
+    mean of the steps it replaces, so it stays within the climb and descent limits."""
     C = rows.shape[0]
-    R = free.shape[1]
-    ys = np.concatenate(([y0_m], lat.y_m[rows]))  # vertex 0 is the ownship (column -1)
+    L, _, R = free.shape
+    ys = np.concatenate(([y0_m], lat.y_m[rows]))
+    ks = np.concatenate(([float(level0)], levels.astype(float)))  # heights as level indices
     ss = np.concatenate(([lat.s_m[0] - lat.ds_m], lat.s_m))
     kept: list[int] = []
     a = 0
     while a < C:
-        # the farthest j whose straight segment from vertex a stays free
-        # candidate end vertices js, and the vertices of the columns crossed: the same indices
-        # (vertex v is column v - 1)
+        # the farthest j whose straight segment from vertex a stays free: candidate end vertices
+        # js, and the vertices of the columns crossed, the same indices (vertex v is column v - 1;
+        # vertex 0 the ownship)
         js = cols = np.arange(a + 1, C + 1)
         frac = (ss[cols][None, :] - ss[a]) / (ss[js][:, None] - ss[a])  # (J, V)
-        yi = ys[a] + frac * (ys[js][:, None] - ys[a])
-        fi = (yi - lat.y_m[0]) / lat.dy_m
+        fi = (ys[a] + frac * (ys[js][:, None] - ys[a]) - lat.y_m[0]) / lat.dy_m
+        fk = ks[a] + frac * (ks[js][:, None] - ks[a])
         r_lo = np.clip(np.floor(fi), 0, R - 1).astype(np.int64)
         r_hi = np.clip(np.ceil(fi), 0, R - 1).astype(np.int64)
+        k_lo = np.clip(np.floor(fk + 1e-9), 0, L - 1).astype(np.int64)
+        k_hi = np.clip(np.ceil(fk - 1e-9), 0, L - 1).astype(np.int64)
         c_idx = np.broadcast_to(cols - 1, fi.shape)
-        ok = free[c_idx, r_lo] & free[c_idx, r_hi] & (fi >= 0) & (fi <= R - 1)
-        ok |= frac > 1.0 + 1e-9  # columns past j do not count
+        ok = (free[k_lo, c_idx, r_lo] & free[k_lo, c_idx, r_hi] & free[k_hi, c_idx, r_lo] & free[k_hi, c_idx, r_hi]
+              & (fi >= 0) & (fi <= R - 1))
+        ok |= frac > 1.0 + 1e-9
         good = ok.all(axis=1)
         j = int(js[np.flatnonzero(good)].max()) if good.any() else a + 1
         kept.append(j - 1)
@@ -262,4 +395,5 @@ def shorten(free: NDArray[np.bool_], lat: Lattice, rows: NDArray[np.int64], *, y
     return kept
 
 
-__all__ = ["Lattice", "TrackField", "blocked_cells", "forward_costs", "path_ends", "shorten", "trace_rows"]
+__all__ = ["Lattice", "TrackField", "blocked_cells", "build_levels", "forward_costs", "forward_costs_levels", "level_steps",
+           "path_ends", "path_ends_levels", "shorten", "shorten_levels", "trace_levels", "trace_rows"]

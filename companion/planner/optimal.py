@@ -42,7 +42,12 @@ keeping and restoring them, use ``margin_m`` throughout.
   detours the offsets cannot express (a gap far to the side, staggered gaps);
 - *chains* (third stage, only when the gap search has nothing to offer: disabled, or no way
   through at any inflation): lateral ``y1 -> y2`` and "climb, then sidestep", switching at
-  a third, a half or two thirds of the look-ahead distance -- detours that thread a gap.
+  a third, a half or two thirds of the look-ahead distance -- detours that thread a gap;
+- *heading escapes* (only when nothing so far is clear and a threat moves;
+  ``planner.escape_turns_deg``): turns away from the course, held, then a rejoin;
+- *climbing gap search* (last, only when still nothing is clear; ``planner.gap_search_climb``):
+  the gap search over evenly spaced height levels, a path changing level within the climb and
+  descent gradients -- under one obstacle and over the next, which no single layer passes.
 
 Each candidate becomes knots ``entry (s0 + lead, y, h) -> hold end -> rejoin (s + lead, 0, 0)``
 where ``lead`` respects the turn (the eq 9 sidestep length for eq 7's radius, and at most a
@@ -136,7 +141,22 @@ from companion.core.detection import AlertState, SafetyVolume, closest_approach
 from companion.core.model import Manoeuvre, OwnState, ThreatLevel, Waypoint
 from companion.planner import AvoidancePlan, Decision, RouteContext
 from companion.planner.clearance import check_classes
-from companion.planner.gap_search import SLACK, Lattice, TrackField, blocked_cells, forward_costs, path_ends, shorten, trace_rows
+from companion.planner.gap_search import (
+    SLACK,
+    Lattice,
+    TrackField,
+    blocked_cells,
+    build_levels,
+    forward_costs,
+    forward_costs_levels,
+    level_steps,
+    path_ends,
+    path_ends_levels,
+    shorten,
+    shorten_levels,
+    trace_levels,
+    trace_rows,
+)
 from companion.planner.common import (
     MAX_TAIL_WAYPOINTS,
     TrackArrays,
@@ -176,6 +196,8 @@ GAP_MAX_STEP = 3  # rows per column: crossings up to atan(3 * 25 / 50) = 56 degr
 GAP_BUFFER_M = 0.5 * GAP_DY_M  # half a row
 GAP_ALT_SPARE_M = 5.0  # the floor and ceiling layers sit this far inside the altitude limits
 GAP_VELOCITY_BASE_S = 10.0  # a track's route-frame velocity: its positions now and this much later
+GAP_MIN_LEVEL_M = 5.0  # the climbing search's levels are at least this far apart ...
+GAP_MAX_LEVELS_EACH_WAY = 20  # ... and at most this many above and below the ownship's height
 # Against a crewed threat (safety.crewed_volume) the fixed family also gets this many of the
 # smallest multiples above 1 of planner.lateral_offsets_rs (altitude_offsets_extent) times the
 # crewed volume's radius (half-height), on the axes where it is larger than the main volume: a pass
@@ -350,8 +372,9 @@ class OptimalPlanner:
     ``counters`` (for tests and reports): ``plans`` (avoid decisions), ``replans`` (of those,
     replacing an active plan), ``side_reversals`` (remembered sides a committed plan reversed,
     only when no side-keeping plan was clear), ``best_effort_kept`` (a blocked plan kept because
-    the best effort was not better), ``gap_searches`` and ``escapes`` (searches that added the
-    gap search's or the heading escapes' stage)."""
+    the best effort was not better), ``gap_searches``, ``escapes`` and ``climb_searches``
+    (searches that added the gap search's, the heading escapes' or the climbing gap search's
+    stage)."""
 
     def __init__(self, cfg: CompanionConfig) -> None:
         self.cfg = cfg
@@ -389,7 +412,7 @@ class OptimalPlanner:
         # head-on, the intruder converges from our left)
         self.encounters: dict[int, Encounter] = {}
         self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0, "gap_searches": 0,
-                         "escapes": 0}
+                         "escapes": 0, "climb_searches": 0}
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
         self._v_force = self.limits.cruise_speed_mps  # speed the vehicle holds (m/s)
         self._plan_base_speed = self.limits.cruise_speed_mps  # speed in force when the plan was made
@@ -699,17 +722,7 @@ class OptimalPlanner:
             half_width_m=pc.gap_search_half_width_m, climb_gradient=self.limits.max_climb_mps * CLIMB_SPARE / v,
             descent_gradient=self.limits.max_descent_mps * CLIMB_SPARE / v,
         )
-        # grids: the commit margin where the plan must last (H plus the guard, as the check applies
-        # it), the plain margin, the tracks' uncertainty alone, the bare volume
-        t_col = SLACK * (lat.s_m - s0) / v
-        lasting = np.where(t_col <= self.horizon_s + self.commit_guard_s,
-                           np.minimum(self.commit_extra_m + pc.commit_growth_mps * t_col, min(rs, ext)), 0.0)
-        plain = ta.inflate + pc.margin_m
-        inflate = np.stack([plain, plain, ta.inflate, np.zeros(len(ta))])
-        extra = np.stack([lasting, *np.zeros((3, lasting.shape[0]))])
-        field, rows = self._gap_field(frame, ta)
-        blocked = blocked_cells(lat, field, s0_m=s0, speed_mps=v, inflate_m=inflate[:, rows], extra_m=extra,
-                                buffer_m=GAP_BUFFER_M)
+        blocked = self._gap_blocked(lat, frame, ta, s0, v)
         n_layers = len(layers)
         free_all = ~blocked.reshape(blocked.shape[0] * n_layers, *blocked.shape[2:])
         tan_max = math.tan(self._max_intercept_rad)
@@ -726,11 +739,19 @@ class OptimalPlanner:
         for p, c_end, r_end in ends:
             rows = trace_rows(back[p], c_end, r_end, max_step=GAP_MAX_STEP)
             paths.setdefault((p % n_layers, rows.tobytes()), (p, rows))  # the same cells in another grid: once
-        out: list[_Cand] = []
-        seen: set[tuple] = set()
+        knot_lists = []
         for p, rows in paths.values():
             cols = shorten(free[p], lat, rows, y0_m=y0)
-            knots = [(float(lat.s_m[c]), float(lat.y_m[rows[c]]), float(lat.h_m[p % n_layers, c]), None) for c in cols]
+            knot_lists.append([(float(lat.s_m[c]), float(lat.y_m[rows[c]]), float(lat.h_m[p % n_layers, c]), None)
+                               for c in cols])
+        return self._gap_candidates_from(knot_lists, s0, y0, h0, v)
+
+    def _gap_candidates_from(self, knot_lists: list[list], s0: float, y0: float, h0: float, v: float) -> list[_Cand]:
+        """The gap searches' paths (knots ``(s, y, h, None)`` each) as candidates
+        (:meth:`_gap_candidate`), without the route itself and without duplicates."""
+        out: list[_Cand] = []
+        seen: set[tuple] = set()
+        for knots in knot_lists:
             if all(abs(k[1]) <= 0.5 * GAP_DY_M and abs(k[2]) <= GAP_ALT_SPARE_M for k in knots):
                 continue  # the route itself, within a cell: no manoeuvre to offer
             cand = self._gap_candidate(knots, s0, y0, h0, v)
@@ -739,6 +760,65 @@ class OptimalPlanner:
                 seen.add(key)
                 out.append(cand)
         return out
+
+    def _gap_blocked(self, lat: Lattice, frame: RouteFrame, ta: TrackArrays, s0: float, v: float) -> NDArray[np.bool_]:
+        """The gap search's blocked cells ``(4, L, C, R)`` of ``lat``, one grid per inflation: the
+        commit margin where the plan must last (H plus the guard, as the check applies it), the
+        plain margin, the tracks' uncertainty alone, the bare volume."""
+        pc = self.cfg.planner
+        rs, ext = self.volume.horizontal_extent_m, self.volume.vertical_extent_m
+        t_col = SLACK * (lat.s_m - s0) / v
+        lasting = np.where(t_col <= self.horizon_s + self.commit_guard_s,
+                           np.minimum(self.commit_extra_m + pc.commit_growth_mps * t_col, min(rs, ext)), 0.0)
+        plain = ta.inflate + pc.margin_m
+        inflate = np.stack([plain, plain, ta.inflate, np.zeros(len(ta))])
+        extra = np.stack([lasting, *np.zeros((3, lasting.shape[0]))])
+        field, rows = self._gap_field(frame, ta)
+        return blocked_cells(lat, field, s0_m=s0, speed_mps=v, inflate_m=inflate[:, rows], extra_m=extra,
+                             buffer_m=GAP_BUFFER_M)
+
+    def _climb_candidates(self, frame: RouteFrame, ta: TrackArrays, s0: float, y0: float, h0: float, v: float) -> list[_Cand]:
+        """Candidates from the climbing gap search (:mod:`gap_search`, ``planner.gap_search_climb``):
+        as :meth:`_gap_candidates`, but over evenly spaced height levels between the floor and the
+        ceiling, a path changing level from column to column within the climb and descent
+        gradients, so that it can go under one obstacle and over the next. Asked for only when
+        no other stage has a clear candidate: it costs several times the layered search."""
+        pc = self.cfg.planner
+        if not pc.gap_search_climb or pc.gap_search_half_width_m <= 0 or len(ta) == 0:
+            return []
+        rs = self.volume.horizontal_extent_m
+        s_far = s0 + v * self.encounter_horizon_s
+        if s_far - s0 < 2.0 * GAP_DS_M or frame.length_m - s0 < rs:
+            return []
+        climb_g = self.limits.max_climb_mps * CLIMB_SPARE / v
+        descent_g = self.limits.max_descent_mps * CLIMB_SPARE / v
+        dz = max(min(climb_g, descent_g) * GAP_DS_M, GAP_MIN_LEVEL_M)
+        alt0 = float(frame.alt_at(s0))
+        lo_h = max(self.limits.min_alt_m - alt0 + GAP_ALT_SPARE_M, h0 - GAP_MAX_LEVELS_EACH_WAY * dz)
+        hi_h = min(self.limits.max_alt_m - alt0 - GAP_ALT_SPARE_M, h0 + GAP_MAX_LEVELS_EACH_WAY * dz)
+        up, down = level_steps(dz_m=dz, ds_m=GAP_DS_M, climb_gradient=climb_g, descent_gradient=descent_g)
+        if lo_h > hi_h or up + down == 0:
+            return []
+        lat, l0 = build_levels(s0_m=s0, y0_m=y0, h0_m=h0, lo_h_m=lo_h, hi_h_m=hi_h, dz_m=dz, s_end_m=s_far,
+                               ds_m=GAP_DS_M, dy_m=GAP_DY_M, half_width_m=pc.gap_search_half_width_m)
+        if lat.h_m.shape[0] < 2:
+            return []
+        # the full margins only: a best effort through levels would change from cycle to cycle
+        # (each one a mission transfer) where the other stages' best efforts already hold
+        free = ~self._gap_blocked(lat, frame, ta, s0, v)[:2]
+        tan_max = math.tan(self._max_intercept_rad)
+        cost_to, back_r, back_l = forward_costs_levels(free, lat, y0_m=y0, level0=l0, max_step=GAP_MAX_STEP, up=up,
+                                                       down=down, alt_weight=ALT_WEIGHT)
+        ends = path_ends_levels(cost_to, lat, route_length_m=frame.length_m, tan_max=tan_max,
+                                rejoin_per_m=1.0 / math.sin(self._max_intercept_rad) - 1.0 / tan_max,
+                                late_penalty_m=NO_REJOIN_PENALTY_RS * rs, alt_weight=ALT_WEIGHT)
+        knot_lists = []
+        for p, l_end, c_end, r_end in ends:
+            levels, rows = trace_levels(back_r[p], back_l[p], c_end, l_end, r_end)
+            cols = shorten_levels(free[p], lat, levels, rows, y0_m=y0, level0=l0)
+            knot_lists.append([(float(lat.s_m[c]), float(lat.y_m[rows[c]]), float(lat.h_m[levels[c], c]), None)
+                               for c in cols])
+        return self._gap_candidates_from(knot_lists, s0, y0, h0, v)
 
     def _gap_candidate(self, knots: list, s0: float, y0: float, h0: float, v: float) -> _Cand:  # noqa: ANN001
         """One gap-search path's knots ``(s, y, h, None)`` as a candidate: a rejoin leg added,
@@ -878,6 +958,9 @@ class OptimalPlanner:
             # field again
             if add(self._escape_candidates(own, route, frame, s0, y0, h0, v)):
                 self.counters["escapes"] += 1
+        if not any(st.clear.any() for st in stages) and add(self._climb_candidates(frame, ta, s0, y0, h0, v)):
+            # still nothing clear: a path that changes height on the way (under, then over)
+            self.counters["climb_searches"] += 1
         total = sum(len(st.cands) for st in stages)
         self.last_candidates = total
         if not stages:

@@ -3,7 +3,9 @@
 Pure pieces first (blocked cells against hand-computed geometry, the lattice path through a
 gap, line-of-sight shortening), then the planner: a staggered pair of walls whose gaps lie
 beyond the fixed candidate family's largest offset (4.5 RS) is threaded only with the gap
-search, in one decision and in the closed loop with true separation >= RS.
+search, in one decision and in the closed loop with true separation >= RS. Last the climbing
+search (levels): a wall that leaves room only below it followed by one that leaves room only
+above it, passed only by a path that changes height on the way.
 """
 
 from __future__ import annotations
@@ -14,7 +16,21 @@ import numpy as np
 import pytest
 
 from companion.config import CompanionConfig
-from companion.planner.gap_search import Lattice, TrackField, blocked_cells, forward_costs, path_ends, shorten, trace_rows
+from companion.planner.gap_search import (
+    Lattice,
+    TrackField,
+    blocked_cells,
+    build_levels,
+    forward_costs,
+    forward_costs_levels,
+    level_steps,
+    path_ends,
+    path_ends_levels,
+    shorten,
+    shorten_levels,
+    trace_levels,
+    trace_rows,
+)
 from companion.planner.optimal import OptimalPlanner
 from companion.sim.fastsim import run_scenario
 from sim_vehicle.scenario import scenario_from_dict
@@ -160,3 +176,91 @@ def test_closed_loop_through_staggered_walls_keeps_separation_and_completes() ->
     east = np.array([r["own"]["east_m"] for r in res.truth_rows])
     assert east.max() > 800.0 and east.min() < -800.0, "it flew through both gaps"
 
+
+
+# ------------------------------------------------------------------ the climbing search (levels)
+
+
+def test_levels_are_evenly_spaced_through_the_ownships_height_and_steps_follow_the_gradients() -> None:
+    lat, l0 = build_levels(s0_m=0.0, y0_m=0.0, h0_m=3.0, lo_h_m=-60.0, hi_h_m=40.0, dz_m=8.0, s_end_m=1000.0,
+                           ds_m=50.0, dy_m=25.0, half_width_m=300.0)
+    h = lat.h_m[:, 0]
+    assert h[l0] == 3.0 and np.allclose(np.diff(h), 8.0) and h[0] >= -60.0 and h[-1] <= 40.0 and h[0] - 8 < -60.0
+    assert np.all(lat.h_m == h[:, None]), "every level a constant height"
+    assert level_steps(dz_m=8.0, ds_m=50.0, climb_gradient=0.2, descent_gradient=0.16) == (1, 1)
+    assert level_steps(dz_m=5.0, ds_m=50.0, climb_gradient=0.2, descent_gradient=0.05) == (2, 0)
+    # the ownship outside the band: its own height is still a level, the band's on one side
+    lat2, l2 = build_levels(s0_m=0.0, y0_m=0.0, h0_m=-70.0, lo_h_m=-60.0, hi_h_m=40.0, dz_m=8.0, s_end_m=1000.0,
+                            ds_m=50.0, dy_m=25.0, half_width_m=300.0)
+    assert l2 == 0 and lat2.h_m[0, 0] == -70.0 and lat2.h_m[-1, 0] <= 40.0
+
+
+def test_the_climbing_search_goes_under_one_wall_and_over_the_next_which_no_single_height_passes() -> None:
+    lat, l0 = build_levels(s0_m=0.0, y0_m=0.0, h0_m=0.0, lo_h_m=-80.0, hi_h_m=80.0, dz_m=8.0, s_end_m=1500.0,
+                           ds_m=50.0, dy_m=25.0, half_width_m=300.0)
+    L, C = lat.h_m.shape
+    R = lat.y_m.size
+    h = lat.h_m[:, 0]
+    free = np.ones((1, L, C, R), bool)
+    free[0, h > -30.0, 10, :] = False  # wall 1: room only below -30 m
+    free[0, h < 30.0, 20, :] = False  # wall 2, 500 m on: room only above +30 m
+    cost, back_r, back_l = forward_costs_levels(free, lat, y0_m=0.0, level0=l0, max_step=3, up=1, down=1, alt_weight=1.0)
+    ends = path_ends_levels(cost, lat, route_length_m=5000.0, rejoin_per_m=0.5, late_penalty_m=150.0, tan_max=1.0,
+                            alt_weight=1.0)
+    assert len(ends) == 1
+    _, l_end, c_end, r_end = ends[0]
+    assert c_end == C - 1 and h[l_end] == 0.0 and lat.y_m[r_end] == 0.0, "back at the route's height and row"
+    levels, rows = trace_levels(back_r[0], back_l[0], c_end, l_end, r_end)
+    assert h[levels[10]] <= -30.0 and h[levels[20]] >= 30.0
+    assert np.all(np.abs(np.diff(np.concatenate(([l0], levels)))) <= 1), "one level (8 m) per 50 m column at most"
+    assert free[0][levels, np.arange(C), rows].all(), "every cell on the path is free"
+    assert np.all(lat.y_m[rows] == 0.0), "no sidestep where height alone does it"
+    kept = shorten_levels(free[0], lat, levels, rows, y0_m=0.0, level0=l0)
+    assert kept[-1] == C - 1 and 3 <= len(kept) < 10
+    ks = np.concatenate(([l0], levels[kept]))
+    cs = np.concatenate(([-1], kept))
+    assert np.all(np.abs(np.diff(ks)) <= np.diff(cs)), "every shortened segment within the gradients"
+    # any one height alone (each level as its own flat grid) is walled off
+    flat_cost, _ = forward_costs(free[0], lat, y0_m=0.0, max_step=3)
+    assert not np.isfinite(flat_cost[:, -1]).any()
+
+
+# Two walls across the route (obstacles every 100 m, 4 km wide, RS 150 m, plans 30 m clear of
+# it): the first high (at 240 m: room below 60 m), the second low (at -40 m: room above 140 m);
+# the route at 100 m, 140 m from both, floor 30 m, ceiling 300 m. No fixed candidate, no layer of the layered search and no
+# sidestep passes both: only a path that descends under the first and climbs over the second.
+def _under_then_over(first_n: float = 1400.0, second_n: float = 2100.0) -> list[tuple[float, float, float]]:
+    return ([(first_n, float(e), 240.0) for e in np.arange(-2000.0, 2001.0, 100.0)]
+            + [(second_n, float(e), -40.0) for e in np.arange(-2000.0, 2001.0, 100.0)])
+
+
+def _climb_cfg(climb: bool = True) -> CompanionConfig:
+    cfg = _cfg()
+    return dataclasses.replace(cfg, vehicle=dataclasses.replace(cfg.vehicle, max_alt_m=300.0),
+                               planner=dataclasses.replace(cfg.planner, gap_search_climb=climb))
+
+
+@pytest.mark.parametrize("climb", [True, False])
+def test_only_the_climbing_search_finds_a_clear_plan_under_one_wall_and_over_the_next(climb: bool) -> None:
+    planner = OptimalPlanner(_climb_cfg(climb))
+    d = planner.decide(now=0.0, own=own(north=1000.0), tracks=tracks(_under_then_over()), route=north_route(4000.0))
+    assert d.action == "avoid"
+    assert d.plan.feasible is climb
+    assert planner.counters["climb_searches"] == (1 if climb else 0)
+    if climb:
+        assert d.plan.predicted_min_separation_m >= 150.0 + 30.0
+        alts = [w.alt_m for w in d.plan.waypoints]
+        assert min(alts) <= 60.0 and max(alts) >= 140.0, alts
+
+
+@pytest.mark.slow
+def test_closed_loop_under_one_wall_and_over_the_next_keeps_separation_and_completes() -> None:
+    traffic = [obstacle(i, n, e, a) for i, (n, e, a) in enumerate(_under_then_over(1500.0, 2600.0))]
+    sc = dict(base("under_then_over", traffic, length_m=4000.0, duration_s=600.0))
+    res = run_scenario(scenario_from_dict(sc), _climb_cfg(), "optimal", record_truth=True)
+    s = res.summary
+    assert s["completed"]
+    assert s["min_distance_m"] >= 150.0, s["min_distance_m"]
+    north = np.array([r["own"]["north_m"] for r in res.truth_rows])
+    alt = np.array([r["own"]["alt_m"] for r in res.truth_rows])
+    assert alt[np.abs(north - 1500.0) < 20.0].max() < 70.0 and alt[np.abs(north - 2600.0) < 20.0].min() > 130.0
