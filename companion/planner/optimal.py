@@ -707,7 +707,7 @@ class OptimalPlanner:
         pc = self.cfg.planner
         if pc.gap_search_half_width_m <= 0 or len(ta) == 0:
             return []
-        rs, ext = self.volume.horizontal_extent_m, self.volume.vertical_extent_m
+        rs = self.volume.horizontal_extent_m
         s_far = s0 + v * self.encounter_horizon_s
         if s_far - s0 < 2.0 * GAP_DS_M or frame.length_m - s0 < rs:
             return []  # no room for a lattice, or at the route's end (as the fixed family: no room to come back)

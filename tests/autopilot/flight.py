@@ -215,10 +215,12 @@ def fly(vehicle: str, geometry: str, *, companion: bool, workdir: Path) -> Fligh
     procs: list[sitl.Process] = []
     comp: subprocess.Popen | None = None
     gcs: Gcs | None = None
+    comp_res: sitl.UdpReservation | None = None
     try:
         if v.autopilot == "ardupilot":
             gcs = Gcs("udpin:127.0.0.1:0", target_system=1)
-            comp_port = sitl.free_udp_port() if companion else None
+            comp_res = sitl.reserve_udp_port() if companion else None
+            comp_port = comp_res.port if comp_res else None
             proc, _n = sitl.start_ardupilot(v.kind, workdir, gcs_port=gcs.port, companion_port=comp_port, home=HOME,
                                             speedup=ARDUPILOT_SPEEDUP)
             sysid = 1
@@ -260,6 +262,8 @@ def fly(vehicle: str, geometry: str, *, companion: bool, workdir: Path) -> Fligh
         if companion:
             cfg_path, res.height_m = _preset_for(v, workdir, sysid)
             events = workdir / "events.jsonl"
+            if comp_res is not None:
+                comp_res.release()  # the companion binds it now
             with open(workdir / "companion.log", "wb") as log:
                 comp = subprocess.Popen([sys.executable, "-m", "companion", "--config", str(cfg_path), "--connect",
                                          comp_url, "--events", str(events)], cwd=workdir, stdout=log,
@@ -330,6 +334,8 @@ def fly(vehicle: str, geometry: str, *, companion: bool, workdir: Path) -> Fligh
         res.statustext = [s for _, _, s in snap.statustext]
         res.sim_s = gcs.t_s
     finally:
+        if comp_res is not None:
+            comp_res.release()
         if comp is not None:
             if comp.poll() is not None:
                 res.companion_exit = comp.returncode

@@ -79,12 +79,56 @@ def _spawn(cmd: list[str], **kwargs) -> subprocess.Popen:  # noqa: ANN003 - Pope
         return subprocess.Popen(cmd, **kwargs)
 
 
-def free_udp_port() -> int:
-    """A loopback UDP port nobody holds right now (bound to 0 and read back, then released so
-    that the companion can bind it: a small window, acceptable on a test machine)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+#: Where :func:`reserve_udp_port` picks from: below the kernel's ephemeral range, above every
+#: SITL's fixed ports (ArduPilot 5760-7800 and 5500-7500 for the instances used here, PX4 14xxx/18xxx).
+_RESERVED_RANGE = (20000, 32000)
+_reserved_next = [_RESERVED_RANGE[0] + (os.getpid() * 97) % (_RESERVED_RANGE[1] - _RESERVED_RANGE[0])]
+
+
+def _ephemeral_low() -> int:
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
+@dataclass
+class UdpReservation:
+    """A loopback UDP port held by a bound socket until :meth:`release` (then the companion, a
+    separate process, binds it)."""
+
+    port: int
+    sock: socket.socket | None
+
+    def release(self) -> int:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
+        return self.port
+
+
+def reserve_udp_port() -> UdpReservation:
+    """A free loopback UDP port for a listener that starts later in another process, held until
+    :meth:`UdpReservation.release`.
+
+    Not a port bound to 0 and released: that comes from the kernel's ephemeral range, and in the
+    tens of seconds between releasing it and the companion binding it, a socket opened meanwhile
+    (a parallel flight's SITL or client) can be given the same port ("Address already in use";
+    one fresh-clone lane run lost a flight to it). This one lies below the ephemeral range, so no
+    such socket can take it, and it is held until the moment it is handed over."""
+    lo, hi = _RESERVED_RANGE[0], min(_RESERVED_RANGE[1], _ephemeral_low())
+    with _INSTANCE_LOCK:
+        for _ in range(hi - lo):
+            port = _reserved_next[0]
+            _reserved_next[0] = lo + (port + 1 - lo) % (hi - lo)
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                s.close()
+                continue
+            return UdpReservation(port=port, sock=s)
+    raise RuntimeError(f"no free UDP port in {lo}-{hi}")
 
 
 def take_instance(family: str, ports_for) -> int:

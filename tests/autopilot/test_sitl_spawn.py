@@ -1,5 +1,5 @@
 """The lane's process start (no SITL needed): a transient EFAULT from exec is tried once more,
-any other start failure is raised at once."""
+any other start failure is raised at once; the companion's UDP port is reserved, not guessed."""
 
 from __future__ import annotations
 
@@ -37,3 +37,21 @@ def test_other_start_failures_are_not_retried(monkeypatch):
     with pytest.raises(FileNotFoundError):
         sitl._spawn(["/nonexistent/arduplane"])
     assert len(calls) == 1
+
+
+def test_a_reserved_companion_port_is_held_until_released_and_lies_below_the_ephemeral_range():
+    import socket
+
+    a, b = sitl.reserve_udp_port(), sitl.reserve_udp_port()
+    try:
+        assert a.port != b.port
+        assert all(sitl._RESERVED_RANGE[0] <= r.port < sitl._ephemeral_low() for r in (a, b))
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            with pytest.raises(OSError):
+                s.bind(("127.0.0.1", a.port))  # held: nobody else gets it while the SITL starts
+        assert a.release() == a.port and a.release() == a.port  # idempotent
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", a.port))  # released: the companion binds it
+    finally:
+        a.release()
+        b.release()

@@ -59,11 +59,13 @@ async def _wait_ready(link: VehicleLink, deadline_s: float) -> None:
 
 @pytest.mark.skipif(sitl.ardupilot_dir() is None, reason="ArduPilot SITL not found: set ARDUPILOT_SITL_DIR")
 def test_ardupilot_partial_writes_frames_and_truncation_on_the_real_autopilot(tmp_path: Path) -> None:
-    port = sitl.free_udp_port()
+    reserved = sitl.reserve_udp_port()
+    port = reserved.port
     proc, _ = sitl.start_ardupilot("plane", tmp_path, gcs_port=port, companion_port=None, home=HOME_AP, speedup=5)
     texts: list[str] = []
 
     async def go() -> None:
+        reserved.release()  # the link binds it now
         async with VehicleLink(MavlinkConfig(connect=f"udpin:127.0.0.1:{port}"), url=f"udpin:127.0.0.1:{port}") as link:
             tsub = link.bus.subscribe([Statustext], maxsize=1000)
             await link.wait_for_vehicle(60.0)
