@@ -11,6 +11,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from companion.config import MavlinkConfig
@@ -136,7 +137,7 @@ def test_px4_frames_current_flag_nan_params_and_longer_frames_on_the_real_autopi
             first = await run_transfer(link, DownloadTransfer(peer, TIMING))  # MISSION_COUNT is 9 bytes here
             assert first.items == ()
             mission = renumber([wp(0, 47.398, 8.5456, 30, frame=3, command=22, param4=math.nan),
-                                wp(0, 47.399, 8.5466, 40, frame=3, param4=math.nan),
+                                wp(0, 47.399, 8.5466, 80.2, frame=3, param4=math.nan),
                                 MissionItem(seq=0, command=178, frame=6, param1=1.0, param2=8.0, param3=-1.0),
                                 wp(0, 47.400, 8.5476, 40, param4=math.nan)])
             t = UploadAndVerify(mission, peer, TIMING, current_seq=1)
@@ -145,6 +146,7 @@ def test_px4_frames_current_flag_nan_params_and_longer_frames_on_the_real_autopi
             assert compare_missions(mission, got, flavour=Flavour.PX4) is None
             assert got[2].frame == 2  # positionless: MAV_FRAME_MISSION, or PX4 refuses the upload
             assert math.isnan(got[1].param4) and got[1].current == 1
+            assert got[1].alt_m == float(np.float32(80.2))  # PX4 keeps the float32 (ArduPilot: a cm lower)
             deadline = time.monotonic() + 10
             while time.monotonic() < deadline:
                 cur = link.bus.latest(MissionCurrent)
