@@ -12,8 +12,8 @@
     command current moves on to the next nav command.
   - items are stored the way ``AP_Mission`` stores them: coordinates as int32 degE7, the altitude
     as int32 cm truncated from a float32 product and read back in float32 (:func:`ap_stored_alt_m`:
-    80.2 m comes back as 80.18999481 m, as on ArduPlane 4.7 SITL), the altitude reference as a flag, so frames come back without the ``_INT`` suffix (6 -> 3, 5 -> 0,
-    11 -> 10) and positionless commands (DO_CHANGE_SPEED ...) as frame 0; NaN params as 0.
+    80.2 m comes back as 80.18999481 m, as on ArduPlane 4.7 SITL), the altitude reference as a
+    flag, so frames come back without the ``_INT`` suffix (6 -> 3, 5 -> 0, 11 -> 10) and positionless commands (DO_CHANGE_SPEED ...) as frame 0; NaN params as 0.
 ``px4``:
   - no home item: seq 0 is the first real item.
   - uploads are atomic (double-buffered): :meth:`set_mission` at the end of a successful

@@ -308,8 +308,8 @@ def item_difference(sent: MissionItem, got: MissionItem, *, loose: bool = False)
     (:func:`frames_equivalent`), and not at all for commands without a position (whose x/y/z are
     not compared either); coordinates as degE7 integers (what every autopilot stores), or to
     1e-5 deg when ``loose`` (the item came back as a float32 legacy MISSION_ITEM); altitude to
-    the truncated cm (:func:`alt_tolerance_m`); params to float32 precision with NaN equal to NaN. ``current``/``autocontinue`` are
-    not compared (the vehicle owns the current flag)."""
+    the truncated cm (:func:`alt_tolerance_m`); params to float32 precision with NaN equal to
+    NaN. ``current``/``autocontinue`` are not compared (the vehicle owns the current flag)."""
     if sent.command != got.command:
         return f"command sent {sent.command}, vehicle has {got.command}"
     if sent.mission_type != got.mission_type:

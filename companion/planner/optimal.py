@@ -761,10 +761,11 @@ class OptimalPlanner:
                 out.append(cand)
         return out
 
-    def _gap_blocked(self, lat: Lattice, frame: RouteFrame, ta: TrackArrays, s0: float, v: float) -> NDArray[np.bool_]:
-        """The gap search's blocked cells ``(4, L, C, R)`` of ``lat``, one grid per inflation: the
-        commit margin where the plan must last (H plus the guard, as the check applies it), the
-        plain margin, the tracks' uncertainty alone, the bare volume."""
+    def _gap_blocked(self, lat: Lattice, frame: RouteFrame, ta: TrackArrays, s0: float, v: float,
+                     grids: int = 4) -> NDArray[np.bool_]:
+        """The gap search's blocked cells ``(grids, L, C, R)`` of ``lat``, one grid per inflation,
+        the first ``grids`` of: the commit margin where the plan must last (H plus the guard, as
+        the check applies it), the plain margin, the tracks' uncertainty alone, the bare volume."""
         pc = self.cfg.planner
         rs, ext = self.volume.horizontal_extent_m, self.volume.vertical_extent_m
         t_col = SLACK * (lat.s_m - s0) / v
@@ -774,7 +775,7 @@ class OptimalPlanner:
         inflate = np.stack([plain, plain, ta.inflate, np.zeros(len(ta))])
         extra = np.stack([lasting, *np.zeros((3, lasting.shape[0]))])
         field, rows = self._gap_field(frame, ta)
-        return blocked_cells(lat, field, s0_m=s0, speed_mps=v, inflate_m=inflate[:, rows], extra_m=extra,
+        return blocked_cells(lat, field, s0_m=s0, speed_mps=v, inflate_m=inflate[:grids, rows], extra_m=extra[:grids],
                              buffer_m=GAP_BUFFER_M)
 
     def _climb_candidates(self, frame: RouteFrame, ta: TrackArrays, s0: float, y0: float, h0: float, v: float) -> list[_Cand]:
@@ -805,7 +806,7 @@ class OptimalPlanner:
             return []
         # the full margins only: a best effort through levels would change from cycle to cycle
         # (each one a mission transfer) where the other stages' best efforts already hold
-        free = ~self._gap_blocked(lat, frame, ta, s0, v)[:2]
+        free = ~self._gap_blocked(lat, frame, ta, s0, v, grids=2)
         tan_max = math.tan(self._max_intercept_rad)
         cost_to, back_r, back_l = forward_costs_levels(free, lat, y0_m=y0, level0=l0, max_step=GAP_MAX_STEP, up=up,
                                                        down=down, alt_weight=ALT_WEIGHT)
