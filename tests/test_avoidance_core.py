@@ -186,3 +186,21 @@ def test_a_takeoff_start_item_or_a_vehicle_below_its_start_point_keeps_item_1() 
     c.set_operator_mission(items)
     at = OwnState(t_s=t, north_m=0.0, east_m=0.0, alt_m=100.0, v_north_mps=20.0, v_east_mps=0.0)
     assert c._past_start_point(1, at) == 1
+
+
+def test_a_new_operator_mission_is_planned_on_not_the_one_converted_before() -> None:
+    # the route's waypoints are converted from lat/lon once per operator mission: a new mission
+    # (a ground station's) must be what the next decision plans on
+    c = core()
+    t, r = first_change(c)
+    assert r.change.kind == "avoid"
+    moved = operator_mission()
+    lat, lon, _ = local_to_geodetic(HOME, 0.0, 4000.0, 100.0)  # the route now runs east
+    moved[2] = dataclasses.replace(moved[2], lat_deg=lat, lon_deg=lon)
+    c.set_operator_mission(moved)
+    t += 0.5
+    c.on_report(intruder(t), t, own_at(t))
+    r = c.cycle(t, own_at(t), vehicle_current_seq=2)
+    # the head-on intruder on the old northbound route is no threat to the eastbound one
+    assert r.change is None and r.decision is not None and r.decision.action == "none", r.decision
+    assert c._operator_wps is not None and c._operator_wps[-1][1].east_m > 3999.0

@@ -101,6 +101,7 @@ class AvoidanceCore:
             (sc.height_m if sc.volume == "cylinder" else sc.radius_m) + sc.vertical_margin_m,
             sphere=sc.volume == "sphere")
         self.operator_items: list[MissionItem] | None = None
+        self._operator_wps: list[tuple[int, Waypoint]] | None = None
         self.active: SplicedMission | None = None
         self.wanted: MissionChange | None = None  # handed out, not yet applied
         # per track: the last reported level and when it was last a threat
@@ -115,6 +116,7 @@ class AvoidanceCore:
         """Adopt ``items`` as the operator's plan (downloaded on connect, or changed from outside).
         A new operator plan ends any avoidance bookkeeping: the planner re-plans on it."""
         self.operator_items = list(items)
+        self._operator_wps: list[tuple[int, Waypoint]] | None = None  # its waypoints, converted once
         self.active = avoidance_active
         self.wanted = None
         if avoidance_active is None:
@@ -153,10 +155,18 @@ class AvoidanceCore:
         if first is None or math.hypot(first.north_m - own.north_m, first.east_m - own.east_m) > r \
                 or abs(first.alt_m - own.alt_m) > r:
             return op_cur
-        wps = mission_waypoints(self.operator_items, self.home, flavour=self.flavour)  # type: ignore[arg-type]
+        wps = self._operator_waypoints()
         if len(wps) < 2 or wps[0][0] != op_cur:
             return op_cur
         return wps[1][0]
+
+    def _operator_waypoints(self) -> list[tuple[int, Waypoint]]:
+        """``mission_waypoints`` of the operator's mission, converted from lat/lon once per mission
+        (raises as it does, every time, for a mission it cannot convert)."""
+        if self._operator_wps is None:
+            assert self.operator_items is not None
+            self._operator_wps = mission_waypoints(self.operator_items, self.home, flavour=self.flavour)  # type: ignore[arg-type]
+        return self._operator_wps
 
     # ------------------------------------------------------------------ one decision cycle
     def cycle(self, now: float, own: OwnState, vehicle_current_seq: int, *, mission_complete: bool = False) -> CycleResult:
@@ -179,7 +189,8 @@ class AvoidanceCore:
             return CycleResult(decision=None, change=None, typed_events=(), tracks=tracks)
         op_cur = self._past_start_point(op_cur, own)
         try:
-            route = route_context(self.operator_items, op_cur, own, self.home, flavour=self.flavour)  # type: ignore[arg-type]
+            route = route_context(self.operator_items, op_cur, own, self.home, flavour=self.flavour,  # type: ignore[arg-type]
+                                  waypoints=self._operator_waypoints())
         except ValueError:
             return CycleResult(decision=None, change=None, typed_events=(), tracks=tracks)
         if not route.waypoints:

@@ -218,16 +218,19 @@ def route_context(
     home: GeoOrigin,
     *,
     flavour: Flavour = Flavour.ARDUPILOT,
+    waypoints: Sequence[tuple[int, Waypoint]] | None = None,
 ) -> "RouteContext":
     """The operator's remaining route: waypoints at or after ``current_seq`` (operator numbering).
 
     ``leg_start`` is the route waypoint before them; on the first leg (none before, or only
     ArduPilot home) it is the ownship position, as ArduPilot starts a mission from where it is.
+    ``waypoints``: ``mission_waypoints(operator_items, home, flavour=flavour)``, if the caller
+    keeps it (a decision cycle would otherwise convert the whole mission from lat/lon again).
     """
     from companion.planner import RouteContext
 
     cur = _check_current(operator_items, current_seq, flavour)
-    wps = mission_waypoints(operator_items, home, flavour=flavour)
+    wps = mission_waypoints(operator_items, home, flavour=flavour) if waypoints is None else waypoints
     before = [wp for seq, wp in wps if seq < cur]
     remaining = tuple(wp for seq, wp in wps if seq >= cur)
     leg_start = before[-1] if before else Waypoint(north_m=own.north_m, east_m=own.east_m, alt_m=own.alt_m)

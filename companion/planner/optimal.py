@@ -181,6 +181,8 @@ NO_REJOIN_PENALTY_RS = 1.0  # cost (in RS) of a candidate that does not rejoin i
 ALT_WEIGHT = 1.0  # cost per metre of altitude change (each way)
 OFFSET_EPS_M = 1.0
 ENCOUNTER_HORIZON_FACTOR = 2.0  # candidates are checked over this many look-aheads
+BOUND_SAMPLES = 30  # samples over the look-ahead of the nominal-clear bound (_nominal_surely_clear)
+BOUND_ROUNDING_M = 1.0  # the bound's allowance for rounding (m)
 # The commit margin (planner.commit_extra_m, commit_growth_mps, commit_guard_fraction) and the side
 # memory bound (planner.max_side_tracks) are config keys.
 FUTURE_PENALTY_RS = 2.0  # cost (in RS) of a conflict just past the look-ahead (tapering to 0 at H2)
@@ -414,6 +416,7 @@ class OptimalPlanner:
         self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0, "gap_searches": 0,
                          "escapes": 0, "climb_searches": 0}
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
+        self.bound_clear_cycles = 0  # cycles whose nominal check a bound made unnecessary (for benchmarks)
         self._v_force = self.limits.cruise_speed_mps  # speed the vehicle holds (m/s)
         self._plan_base_speed = self.limits.cruise_speed_mps  # speed in force when the plan was made
         self._plan_origin = (0.0, 0.0)  # where the plan was made (start of the leg to waypoint 0)
@@ -1065,7 +1068,13 @@ class OptimalPlanner:
         mem_idx = self._memory_indices(ta)
         nominal_keeps_sides = True
         plan_margin = math.inf
-        if len(ta):
+        if len(ta) and self.plan is None and self._nominal_surely_clear(own, paths[0], ta):
+            # what the check below would find, without it: no entry within H, so no threat and
+            # nothing to decide (the rest of its figures matter only with a plan active)
+            self.bound_clear_cycles += 1
+            nominal_entry = np.full(len(ta), np.inf)
+            nominal_clear = True
+        elif len(ta):
             segs, clr = self._check(own, paths, ta)
             nominal_entry = np.where(clr.track_entry_s[0] <= H, clr.track_entry_s[0], np.inf)
             nominal_clear = bool(clr.first_entry_s[0] > H)
@@ -1116,6 +1125,48 @@ class OptimalPlanner:
             self._end_plan()
             return Decision(action="restore", plan=None, threats=threats, level=level)
         return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin)
+
+    def _nominal_surely_clear(self, own: OwnState, path: tuple[NDArray[np.float64], NDArray[np.float64]],
+                              ta: TrackArrays) -> bool:
+        """Whether no track can enter its volume, inflated as :meth:`_check` inflates it, within
+        the look-ahead ``H`` along the nominal ``path`` (``path_vertices``' vertices and leg
+        speeds), proved by a bound instead of the check: most cycles of a flight have traffic in
+        the encounter horizon that cannot reach the route within ``H``, and the check is the
+        largest part of such a cycle.
+
+        The bound: the trajectory :func:`build_segments` makes of ``path`` starts at the ownship
+        and moves no faster than ``S`` (the largest leg speed horizontally, with the larger of
+        the climb and descent rates vertically), so at ``t`` it is within ``S t`` of where the
+        ownship is now, and a track (straight on its velocity, as the check predicts it) is at
+        least ``f(t) = |q + w t| - S t`` from it (``q``, ``w``: the track's position relative to
+        the ownship and its velocity). ``f`` is Lipschitz with constant ``|w| + S``; sampled every
+        ``dt`` over ``[0, H]``, its minimum is at least the smallest mean of neighbouring samples
+        less ``(|w| + S) dt / 2``. That must exceed the radius of a sphere containing each of the
+        track's inflated volumes (a sphere's largest extent, a cylinder's corner), plus a metre
+        for rounding. False whenever it cannot be shown: the check then runs as before, so the
+        decision is the same either way."""
+        H = self.horizon_s
+        pc = self.cfg.planner
+        lim = self.limits
+        s_h = float(np.max(path[1])) if path[1].size else lim.cruise_speed_mps
+        S = math.hypot(s_h, max(lim.max_climb_mps, lim.max_descent_mps))
+        q = ta.pos - own.pos_ned  # (N, 3)
+        w = ta.vel
+        steps = BOUND_SAMPLES
+        dt = H / steps
+        t = np.arange(steps + 1) * dt  # (T,)
+        f = np.linalg.norm(q[:, None, :] + w[:, None, :] * t[None, :, None], axis=-1) - S * t  # (N, T)
+        lipschitz = np.linalg.norm(w, axis=-1) + S  # (N,)
+        low = (0.5 * (f[:, 1:] + f[:, :-1])).min(axis=1) - 0.5 * lipschitz * dt
+        infl = ta.inflate + pc.margin_m  # (N,) as _check inflates
+        # (N, classes): the sphere around each volume of the track's class (the main one always)
+        hv = self._vol_h_m[None, :] + infl[:, None]
+        vv = self._vol_v_m[None, :] + infl[:, None]
+        radius = np.where(self._vol_sphere[None, :], np.maximum(hv, vv), np.hypot(hv, vv))
+        reach = radius[:, 0]
+        if radius.shape[1] > 1:
+            reach = np.where(ta.volume_class > 0, np.maximum(reach, radius[:, 1:].max(axis=1)), reach)
+        return bool((low > reach + BOUND_ROUNDING_M).all())
 
     def _route_alerts(self, segs: Segments, ta: TrackArrays) -> bool:
         """Whether the nominal trajectory (row 0 of ``segs``, already known to enter the volume

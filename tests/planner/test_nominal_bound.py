@@ -1,0 +1,119 @@
+"""The nominal-clear bound (``OptimalPlanner._nominal_surely_clear``): a cycle with no plan active
+whose traffic provably cannot reach the route within the look-ahead skips the nominal check. It
+must never change a decision: every case here is decided twice, with the bound and with the
+check forced, and the two decisions must be the same (action, threats with their figures,
+level), and the bound must have fired often enough for that to mean something."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from helpers import north_route, own, tracks
+
+from companion.config import CompanionConfig
+from companion.core.model import ThreatLevel, Waypoint
+from companion.planner import RouteContext
+from companion.planner.optimal import OptimalPlanner
+
+CFG = CompanionConfig()
+
+
+def _crewed_cfg() -> CompanionConfig:
+    sc = CFG.safety
+    return dataclasses.replace(CFG, safety=dataclasses.replace(
+        sc, crewed_volume=dataclasses.replace(sc.crewed_volume, enabled=True)))
+
+
+def _cylinder_cfg() -> CompanionConfig:
+    return dataclasses.replace(CFG, safety=dataclasses.replace(CFG.safety, volume="cylinder", vertical_margin_m=10.0))
+
+
+class _CheckAlways(OptimalPlanner):
+    """The planner as it was before the bound: the nominal check runs in every cycle."""
+
+    def _nominal_surely_clear(self, own, path, ta) -> bool:  # noqa: ANN001, ARG002
+        return False
+
+
+def _decision_figures(d):  # noqa: ANN001, ANN202
+    return (d.action, d.level, d.plan is None, tuple(
+        (t.track_id, t.is_radar, t.level, round(t.t_cpa_s, 9), round(t.d_cpa_m, 9), t.t_entry_s) for t in d.threats))
+
+
+def _random_case(rng: np.random.Generator):  # noqa: ANN202
+    """Own ship on a two-leg route, 1-6 tracks anywhere within 5 km, stationary or moving up to
+    60 m/s, climbing or level, some with a position uncertainty and some ADS-B emitter types."""
+    bend = rng.uniform(-2000.0, 2000.0)
+    route = RouteContext(
+        leg_start=Waypoint(north_m=0.0, east_m=0.0, alt_m=100.0),
+        waypoints=(Waypoint(north_m=2500.0, east_m=0.0, alt_m=100.0),
+                   Waypoint(north_m=5000.0, east_m=bend, alt_m=rng.choice([60.0, 100.0, 160.0]),
+                            speed_mps=rng.choice([None, 26.0]))),
+    )
+    hdg = rng.uniform(-0.6, 0.6)
+    o = own(north=rng.uniform(0.0, 2000.0), east=rng.uniform(-150.0, 150.0), alt=rng.uniform(70.0, 130.0),
+            vn=20.0 * np.cos(hdg), ve=20.0 * np.sin(hdg), vu=rng.uniform(-2.0, 2.0))
+    n = int(rng.integers(1, 7))
+    pos = np.column_stack([o.north_m + rng.uniform(-5000.0, 5000.0, n), o.east_m + rng.uniform(-5000.0, 5000.0, n),
+                           rng.uniform(20.0, 250.0, n)])
+    spd = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(5.0, 60.0, n))
+    crs = rng.uniform(0.0, 2 * np.pi, n)
+    vel = np.column_stack([spd * np.cos(crs), spd * np.sin(crs), np.where(rng.random(n) < 0.3, rng.uniform(-5, 5, n), 0.0)])
+    trk = tracks(pos, vel, sigma_m=float(rng.choice([0.0, 15.0, 60.0])))
+    trk = dataclasses.replace(trk, emitter_type=rng.choice(np.array([0, 1, 14, 19], np.int16), n))
+    return o, route, trk
+
+
+@pytest.mark.parametrize("cfg_name, cfg", [("default", CFG), ("crewed volume", _crewed_cfg()),
+                                           ("cylinder", _cylinder_cfg())])
+def test_the_bound_never_changes_a_decision(cfg_name: str, cfg: CompanionConfig) -> None:
+    rng = np.random.default_rng(20261224)
+    fired = cases = 0
+    for _ in range(300):
+        o, route, trk = _random_case(rng)
+        fast, slow = OptimalPlanner(cfg), _CheckAlways(cfg)
+        a = fast.decide(now=0.0, own=o, tracks=trk, route=route)
+        b = slow.decide(now=0.0, own=o, tracks=trk, route=route)
+        assert a == b, (cfg_name, o, trk)
+        fired += fast.bound_clear_cycles
+        cases += 1
+    # not vacuous: the bound settles a good share of these cycles, and leaves the rest to the check
+    assert 0.2 * cases < fired < 0.9 * cases, (cfg_name, fired, cases)
+
+
+def test_far_traffic_is_settled_by_the_bound_and_near_traffic_is_not() -> None:
+    far = OptimalPlanner(CFG)
+    d = far.decide(now=0.0, own=own(), tracks=tracks([[3500, 2500, 100]], [[0, -20, 0]]), route=north_route())
+    assert d.action == "none" and d.level is ThreatLevel.NONE and far.bound_clear_cycles == 1
+    # 1,000 m ahead, closing at 40 m/s: inside the look-ahead, a threat the check must find
+    near = OptimalPlanner(CFG)
+    d = near.decide(now=0.0, own=own(), tracks=tracks([[1000, 0, 100]], [[-20, 0, 0]]), route=north_route())
+    assert near.bound_clear_cycles == 0 and d.action == "avoid" and d.threats
+
+
+def test_an_active_plan_always_gets_the_check() -> None:
+    p = OptimalPlanner(CFG)
+    trk = tracks([[1000, 0, 100]], [[-20, 0, 0]])
+    assert p.decide(now=0.0, own=own(), tracks=trk, route=north_route()).action == "avoid"
+    # the threat now far behind: with a plan active the restore logic needs the check's figures
+    p.decide(now=1.0, own=own(north=20.0, t_s=1.0), tracks=tracks([[-6000, 0, 100]], [[-20, 0, 0]], t_s=1.0),
+             route=north_route())
+    assert p.bound_clear_cycles == 0
+
+
+@pytest.mark.parametrize("speed_mps", [0.0, 20.0, 40.0])
+def test_head_on_swept_across_the_edge_of_the_bound(speed_mps: float) -> None:
+    """Where the bound is tightest: traffic dead ahead on the route, coming straight at the
+    ownship (the direction the bound assumes the ownship flies), swept in 10 m steps from well
+    inside the look-ahead to well beyond where the bound settles it."""
+    fired = 0
+    for d_m in np.arange(1500.0, 5500.0, 10.0):
+        trk = tracks([[d_m, 0.0, 100.0]], [[-speed_mps, 0.0, 0.0]])
+        fast, slow = OptimalPlanner(CFG), _CheckAlways(CFG)
+        a = fast.decide(now=0.0, own=own(), tracks=trk, route=north_route(length_m=8000.0))
+        b = slow.decide(now=0.0, own=own(), tracks=trk, route=north_route(length_m=8000.0))
+        assert a == b, d_m
+        fired += fast.bound_clear_cycles
+    assert 0 < fired < 400
