@@ -181,7 +181,7 @@ NO_REJOIN_PENALTY_RS = 1.0  # cost (in RS) of a candidate that does not rejoin i
 ALT_WEIGHT = 1.0  # cost per metre of altitude change (each way)
 OFFSET_EPS_M = 1.0
 ENCOUNTER_HORIZON_FACTOR = 2.0  # candidates are checked over this many look-aheads
-BOUND_SAMPLES = 30  # samples over the look-ahead of the nominal-clear bound (_nominal_surely_clear)
+BOUND_SAMPLES = 30  # samples over the look-ahead of the nominal-clear bound (_surely_clear)
 BOUND_ROUNDING_M = 1.0  # the bound's allowance for rounding (m)
 # The commit margin (planner.commit_extra_m, commit_growth_mps, commit_guard_fraction) and the side
 # memory bound (planner.max_side_tracks) are config keys.
@@ -416,7 +416,7 @@ class OptimalPlanner:
         self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0, "gap_searches": 0,
                          "escapes": 0, "climb_searches": 0}
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
-        self.bound_clear_cycles = 0  # cycles whose nominal check a bound made unnecessary (for benchmarks)
+        self.bound_clear_cycles = 0  # cycles whose check a bound made unnecessary (for benchmarks)
         self._v_force = self.limits.cruise_speed_mps  # speed the vehicle holds (m/s)
         self._plan_base_speed = self.limits.cruise_speed_mps  # speed in force when the plan was made
         self._plan_origin = (0.0, 0.0)  # where the plan was made (start of the leg to waypoint 0)
@@ -1068,12 +1068,14 @@ class OptimalPlanner:
         mem_idx = self._memory_indices(ta)
         nominal_keeps_sides = True
         plan_margin = math.inf
-        if len(ta) and self.plan is None and self._nominal_surely_clear(own, paths[0], ta):
-            # what the check below would find, without it: no entry within H, so no threat and
-            # nothing to decide (the rest of its figures matter only with a plan active)
+        if len(ta) and self._paths_surely_clear(own, paths, ta):
+            # what the check below would find, without it: no entry within H on the route (nor of
+            # the commit volume up to the guard) or on the plan, so no threat, and with a plan
+            # active nothing past keep or restore (the figures of the check left unset are
+            # used only on the way to a re-plan)
             self.bound_clear_cycles += 1
             nominal_entry = np.full(len(ta), np.inf)
-            nominal_clear = True
+            nominal_clear = nominal_lasting = plan_clear = True
         elif len(ta):
             segs, clr = self._check(own, paths, ta)
             nominal_entry = np.where(clr.track_entry_s[0] <= H, clr.track_entry_s[0], np.inf)
@@ -1126,13 +1128,30 @@ class OptimalPlanner:
             return Decision(action="restore", plan=None, threats=threats, level=level)
         return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin)
 
-    def _nominal_surely_clear(self, own: OwnState, path: tuple[NDArray[np.float64], NDArray[np.float64]],
-                              ta: TrackArrays) -> bool:
-        """Whether no track can enter its volume, inflated as :meth:`_check` inflates it, within
-        the look-ahead ``H`` along the nominal ``path`` (``path_vertices``' vertices and leg
-        speeds), proved by a bound instead of the check: most cycles of a flight have traffic in
-        the encounter horizon that cannot reach the route within ``H``, and the check is the
-        largest part of such a cycle.
+    def _paths_surely_clear(self, own: OwnState, paths: list, ta: TrackArrays) -> bool:  # noqa: ANN001
+        """Whether a bound (:meth:`_surely_clear`) proves what :meth:`_check` of ``paths`` would
+        find when it leads to no decision beyond none, keep or restore: the route (``paths[0]``)
+        entered by no track within ``H`` (inflated as the check inflates), and with a plan active
+        (``paths[1]``) the route clear of the commit volume too up to the guard past ``H``, and
+        the plan clear within ``H``. Most cycles of a flight have traffic in the encounter
+        horizon that cannot reach the route within ``H`` (before a conflict, and once it is
+        behind), and the check is the largest part of such a cycle."""
+        pc = self.cfg.planner
+        H = self.horizon_s
+        plain = ta.inflate + pc.margin_m
+        if self.plan is None:
+            return self._surely_clear(own, paths[0], ta, plain, H)
+        # the commit volume grows with the time of the pair's closest approach on a segment,
+        # which is at most the end of the encounter horizon
+        commit = plain + self.commit_extra_m + self._commit_growth(ta) * self.encounter_horizon_s
+        return (self._surely_clear(own, paths[0], ta, commit, H + self.commit_guard_s)
+                and self._surely_clear(own, paths[1], ta, plain, H))
+
+    def _surely_clear(self, own: OwnState, path: tuple[NDArray[np.float64], NDArray[np.float64]],
+                      ta: TrackArrays, inflate_m: NDArray[np.float64], horizon_s: float) -> bool:
+        """Whether no track can enter its volume inflated by ``inflate_m`` (n,) within
+        ``horizon_s`` along ``path`` (``path_vertices``' vertices and leg speeds), proved by a
+        bound instead of the clearance check.
 
         The bound: the trajectory :func:`build_segments` makes of ``path`` starts at the ownship
         and moves no faster than ``S`` (the largest leg speed horizontally, with the larger of
@@ -1145,8 +1164,7 @@ class OptimalPlanner:
         track's inflated volumes (a sphere's largest extent, a cylinder's corner), plus a metre
         for rounding. False whenever it cannot be shown: the check then runs as before, so the
         decision is the same either way."""
-        H = self.horizon_s
-        pc = self.cfg.planner
+        H = horizon_s
         lim = self.limits
         s_h = float(np.max(path[1])) if path[1].size else lim.cruise_speed_mps
         S = math.hypot(s_h, max(lim.max_climb_mps, lim.max_descent_mps))
@@ -1158,7 +1176,7 @@ class OptimalPlanner:
         f = np.linalg.norm(q[:, None, :] + w[:, None, :] * t[None, :, None], axis=-1) - S * t  # (N, T)
         lipschitz = np.linalg.norm(w, axis=-1) + S  # (N,)
         low = (0.5 * (f[:, 1:] + f[:, :-1])).min(axis=1) - 0.5 * lipschitz * dt
-        infl = ta.inflate + pc.margin_m  # (N,) as _check inflates
+        infl = inflate_m
         # (N, classes): the sphere around each volume of the track's class (the main one always)
         hv = self._vol_h_m[None, :] + infl[:, None]
         vv = self._vol_v_m[None, :] + infl[:, None]

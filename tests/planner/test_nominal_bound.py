@@ -1,12 +1,14 @@
-"""The nominal-clear bound (``OptimalPlanner._nominal_surely_clear``): a cycle with no plan active
-whose traffic provably cannot reach the route within the look-ahead skips the nominal check. It
-must never change a decision: every case here is decided twice, with the bound and with the
-check forced, and the two decisions must be the same (action, threats with their figures,
-level), and the bound must have fired often enough for that to mean something."""
+"""The clear-by-bound cycles (``OptimalPlanner._paths_surely_clear``): a cycle whose traffic
+provably cannot reach the route (and, with a plan active, the plan) within the look-ahead skips
+the clearance check. It must never change a decision: every case here is decided twice, with
+the bound and with the check forced, and the two must be the same (the whole decision: action,
+plan, threats with their figures, level), and the bound must have fired often enough for that
+to mean something."""
 
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +18,10 @@ from companion.config import CompanionConfig
 from companion.core.model import ThreatLevel, Waypoint
 from companion.planner import RouteContext
 from companion.planner.optimal import OptimalPlanner
+from companion.sim.fastsim import effective_config, run_scenario
+from sim_vehicle.scenario import load_scenario
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "config" / "scenarios"
 
 CFG = CompanionConfig()
 
@@ -33,7 +39,7 @@ def _cylinder_cfg() -> CompanionConfig:
 class _CheckAlways(OptimalPlanner):
     """The planner as it was before the bound: the nominal check runs in every cycle."""
 
-    def _nominal_surely_clear(self, own, path, ta) -> bool:  # noqa: ANN001, ARG002
+    def _surely_clear(self, own, path, ta, inflate_m, horizon_s) -> bool:  # noqa: ANN001, ARG002
         return False
 
 
@@ -93,16 +99,6 @@ def test_far_traffic_is_settled_by_the_bound_and_near_traffic_is_not() -> None:
     assert near.bound_clear_cycles == 0 and d.action == "avoid" and d.threats
 
 
-def test_an_active_plan_always_gets_the_check() -> None:
-    p = OptimalPlanner(CFG)
-    trk = tracks([[1000, 0, 100]], [[-20, 0, 0]])
-    assert p.decide(now=0.0, own=own(), tracks=trk, route=north_route()).action == "avoid"
-    # the threat now far behind: with a plan active the restore logic needs the check's figures
-    p.decide(now=1.0, own=own(north=20.0, t_s=1.0), tracks=tracks([[-6000, 0, 100]], [[-20, 0, 0]], t_s=1.0),
-             route=north_route())
-    assert p.bound_clear_cycles == 0
-
-
 @pytest.mark.parametrize("speed_mps", [0.0, 20.0, 40.0])
 def test_head_on_swept_across_the_edge_of_the_bound(speed_mps: float) -> None:
     """Where the bound is tightest: traffic dead ahead on the route, coming straight at the
@@ -117,3 +113,64 @@ def test_head_on_swept_across_the_edge_of_the_bound(speed_mps: float) -> None:
         assert a == b, d_m
         fired += fast.bound_clear_cycles
     assert 0 < fired < 400
+
+
+class _Counting(OptimalPlanner):
+    """The planner as it flies, counting the cycles the bound settles with a plan active."""
+
+    with_plan = 0
+
+    def _paths_surely_clear(self, own, paths, ta) -> bool:  # noqa: ANN001
+        ok = super()._paths_surely_clear(own, paths, ta)
+        if ok and self.plan is not None:
+            self.with_plan += 1
+        return ok
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, settles_plan_cycles", [("head_on.yaml", True), ("multi_threat.yaml", False),
+                                                      ("obstacle_field.yaml", False)])
+def test_closed_loop_flies_the_same_with_and_without_the_bound(name: str, settles_plan_cycles: bool) -> None:
+    """Whole flights, avoidance, keeping and restore included: the same truth, events and summary.
+    Head-on, the bound also settles cycles with a plan active (the intruder behind, before the
+    restore); among obstacles or several threats something stays within reach of the plan."""
+    sc = load_scenario(SCENARIOS / name)
+    cfg = effective_config(CFG, sc)
+    fast, slow = _Counting(cfg), _CheckAlways(cfg)
+    a = run_scenario(sc, CFG, planner=fast)
+    b = run_scenario(sc, CFG, planner=slow)
+    # (the summary names the planner class, which differs by construction)
+    assert {**a.summary, "strategy": None} == {**b.summary, "strategy": None}
+    assert a.events == b.events
+    assert a.truth_rows == b.truth_rows
+    assert a.summary["avoidances"] >= 1 and fast.bound_clear_cycles > 0
+    assert (fast.with_plan > 0) == settles_plan_cycles, fast.with_plan
+
+
+@pytest.mark.slow
+def test_cycle_sequences_with_a_plan_decide_the_same() -> None:
+    """Open-loop sequences: a conflict ahead makes a plan; then 60 one-second cycles with the
+    ownship and every track moving straight on (the ownship does not follow the plan, so keep,
+    re-plan and restore all occur). Each cycle is decided by both planners, carried along side
+    by side, and must be the same; the bound must settle some cycles with a plan active."""
+    rng = np.random.default_rng(7)
+    with_plan = plans = 0
+    for _ in range(20):
+        n = int(rng.integers(1, 4))
+        pos = np.column_stack([rng.uniform(900.0, 1600.0, n), rng.uniform(-300.0, 300.0, n), rng.uniform(80.0, 120.0, n)])
+        spd = rng.uniform(0.0, 40.0, n)
+        crs = np.pi + rng.uniform(-1.2, 1.2, n)
+        vel = np.column_stack([spd * np.cos(crs), spd * np.sin(crs), np.zeros(n)])
+        fast, slow = _Counting(CFG), _CheckAlways(CFG)
+        route = north_route(length_m=8000.0)
+        for k in range(61):
+            t = float(k)
+            trk = tracks(pos + vel * t, vel, t_s=t)  # (north, east, alt) and (v_north, v_east, v_up)
+            o = own(north=20.0 * t, t_s=t)
+            a = fast.decide(now=t, own=o, tracks=trk, route=route)
+            b = slow.decide(now=t, own=o, tracks=trk, route=route)
+            assert a == b, (k, pos, vel)
+            plans += a.action == "avoid"
+        with_plan += fast.with_plan
+    print(f"\n{plans} plans made, {with_plan} cycles with a plan settled by the bound")
+    assert plans > 0 and with_plan > 0, (plans, with_plan)
