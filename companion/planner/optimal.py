@@ -710,14 +710,9 @@ class OptimalPlanner:
         pc = self.cfg.planner
         if pc.gap_search_half_width_m <= 0 or len(ta) == 0:
             return []
-        rs = self.volume.horizontal_extent_m
-        s_far = s0 + v * self.encounter_horizon_s
-        if s_far - s0 < 2.0 * GAP_DS_M or frame.length_m - s0 < rs:
-            return []  # no room for a lattice, or at the route's end (as the fixed family: no room to come back)
-        alt0 = float(frame.alt_at(s0))
-        lo_h = self.limits.min_alt_m - alt0 + GAP_ALT_SPARE_M
-        hi_h = self.limits.max_alt_m - alt0 - GAP_ALT_SPARE_M
-        if lo_h > hi_h:
+        s_far = self._lattice_end(frame, s0, v)
+        lo_h, hi_h = self._lattice_band(frame, s0)
+        if s_far is None or lo_h > hi_h:
             return []
         layers = tuple(sorted({round(min(max(h, lo_h), hi_h), 1) for h in (h0, 0.0, lo_h, hi_h)}))
         lat = Lattice.build(
@@ -728,14 +723,11 @@ class OptimalPlanner:
         blocked = self._gap_blocked(lat, frame, ta, s0, v)
         n_layers = len(layers)
         free_all = ~blocked.reshape(blocked.shape[0] * n_layers, *blocked.shape[2:])
-        tan_max = math.tan(self._max_intercept_rad)
         ends: list[tuple[int, int, int]] = []
         for lo in (0, 2 * n_layers):  # the full margins first; the smaller ones only when they leave no way
             free = free_all[lo:lo + 2 * n_layers]
             cost_to, back = forward_costs(free, lat, y0_m=y0, max_step=GAP_MAX_STEP)
-            ends = path_ends(cost_to, lat, route_length_m=frame.length_m, tan_max=tan_max,
-                             rejoin_per_m=1.0 / math.sin(self._max_intercept_rad) - 1.0 / tan_max,
-                             late_penalty_m=NO_REJOIN_PENALTY_RS * rs)
+            ends = path_ends(cost_to, lat, route_length_m=frame.length_m, **self._rejoin_costs())
             if ends:
                 break
         paths: dict[tuple, tuple[int, NDArray[np.int64]]] = {}
@@ -748,6 +740,29 @@ class OptimalPlanner:
             knot_lists.append([(float(lat.s_m[c]), float(lat.y_m[rows[c]]), float(lat.h_m[p % n_layers, c]), None)
                                for c in cols])
         return self._gap_candidates_from(knot_lists, s0, y0, h0, v)
+
+    def _lattice_end(self, frame: RouteFrame, s0: float, v: float) -> float | None:
+        """Where (m along the route) a gap-search lattice from ``s0`` ends: the distance flown at
+        ``v`` over the encounter horizon. None when there is no room for one (fewer than two
+        columns), or at the route's end (as for the fixed family: no room to come back)."""
+        s_far = s0 + v * self.encounter_horizon_s
+        if s_far - s0 < 2.0 * GAP_DS_M or frame.length_m - s0 < self.volume.horizontal_extent_m:
+            return None
+        return s_far
+
+    def _lattice_band(self, frame: RouteFrame, s0: float) -> tuple[float, float]:
+        """The heights (m, relative to the route's height at ``s0``) a gap-search lattice may use:
+        the altitude floor and ceiling, each ``GAP_ALT_SPARE_M`` inside (empty when low > high)."""
+        alt0 = float(frame.alt_at(s0))
+        return self.limits.min_alt_m - alt0 + GAP_ALT_SPARE_M, self.limits.max_alt_m - alt0 - GAP_ALT_SPARE_M
+
+    def _rejoin_costs(self) -> dict[str, float]:
+        """The gap searches' ``path_ends`` keywords for a path's rejoin: the steepest intercept
+        (``tan_max``, lateral per metre along), the extra path per metre of offset it costs, and
+        the penalty when it cannot be done before the route ends."""
+        tan_max = math.tan(self._max_intercept_rad)
+        return {"tan_max": tan_max, "rejoin_per_m": 1.0 / math.sin(self._max_intercept_rad) - 1.0 / tan_max,
+                "late_penalty_m": NO_REJOIN_PENALTY_RS * self.volume.horizontal_extent_m}
 
     def _gap_candidates_from(self, knot_lists: list[list], s0: float, y0: float, h0: float, v: float) -> list[_Cand]:
         """The gap searches' paths (knots ``(s, y, h, None)`` each) as candidates
@@ -790,16 +805,15 @@ class OptimalPlanner:
         pc = self.cfg.planner
         if not pc.gap_search_climb or pc.gap_search_half_width_m <= 0 or len(ta) == 0:
             return []
-        rs = self.volume.horizontal_extent_m
-        s_far = s0 + v * self.encounter_horizon_s
-        if s_far - s0 < 2.0 * GAP_DS_M or frame.length_m - s0 < rs:
+        s_far = self._lattice_end(frame, s0, v)
+        if s_far is None:
             return []
         climb_g = self.limits.max_climb_mps * CLIMB_SPARE / v
         descent_g = self.limits.max_descent_mps * CLIMB_SPARE / v
         dz = max(min(climb_g, descent_g) * GAP_DS_M, GAP_MIN_LEVEL_M)
-        alt0 = float(frame.alt_at(s0))
-        lo_h = max(self.limits.min_alt_m - alt0 + GAP_ALT_SPARE_M, h0 - GAP_MAX_LEVELS_EACH_WAY * dz)
-        hi_h = min(self.limits.max_alt_m - alt0 - GAP_ALT_SPARE_M, h0 + GAP_MAX_LEVELS_EACH_WAY * dz)
+        floor_h, ceiling_h = self._lattice_band(frame, s0)
+        lo_h = max(floor_h, h0 - GAP_MAX_LEVELS_EACH_WAY * dz)
+        hi_h = min(ceiling_h, h0 + GAP_MAX_LEVELS_EACH_WAY * dz)
         up, down = level_steps(dz_m=dz, ds_m=GAP_DS_M, climb_gradient=climb_g, descent_gradient=descent_g)
         if lo_h > hi_h or up + down == 0:
             return []
@@ -810,12 +824,10 @@ class OptimalPlanner:
         # the full margins only: a best effort through levels would change from cycle to cycle
         # (each one a mission transfer) where the other stages' best efforts already hold
         free = ~self._gap_blocked(lat, frame, ta, s0, v, grids=2)
-        tan_max = math.tan(self._max_intercept_rad)
         cost_to, back_r, back_l = forward_costs_levels(free, lat, y0_m=y0, level0=l0, max_step=GAP_MAX_STEP, up=up,
                                                        down=down, alt_weight=ALT_WEIGHT)
-        ends = path_ends_levels(cost_to, lat, route_length_m=frame.length_m, tan_max=tan_max,
-                                rejoin_per_m=1.0 / math.sin(self._max_intercept_rad) - 1.0 / tan_max,
-                                late_penalty_m=NO_REJOIN_PENALTY_RS * rs, alt_weight=ALT_WEIGHT)
+        ends = path_ends_levels(cost_to, lat, route_length_m=frame.length_m, alt_weight=ALT_WEIGHT,
+                                **self._rejoin_costs())
         knot_lists = []
         for p, l_end, c_end, r_end in ends:
             levels, rows = trace_levels(back_r[p], back_l[p], c_end, l_end, r_end)

@@ -32,6 +32,12 @@ def _crewed_cfg() -> CompanionConfig:
         sc, crewed_volume=dataclasses.replace(sc.crewed_volume, enabled=True)))
 
 
+def _multirotor_cfg() -> CompanionConfig:
+    return dataclasses.replace(CFG, vehicle=dataclasses.replace(
+        CFG.vehicle, type="multirotor", cruise_speed_mps=12.0, min_speed_mps=0.0, max_speed_mps=15.0,
+        max_climb_mps=3.0, max_descent_mps=2.0, acceptance_radius_m=5.0))
+
+
 def _cylinder_cfg() -> CompanionConfig:
     return dataclasses.replace(CFG, safety=dataclasses.replace(CFG.safety, volume="cylinder", vertical_margin_m=10.0))
 
@@ -73,7 +79,7 @@ def _random_case(rng: np.random.Generator):  # noqa: ANN202
 
 
 @pytest.mark.parametrize("cfg_name, cfg", [("default", CFG), ("crewed volume", _crewed_cfg()),
-                                           ("cylinder", _cylinder_cfg())])
+                                           ("cylinder", _cylinder_cfg()), ("multirotor", _multirotor_cfg())])
 def test_the_bound_never_changes_a_decision(cfg_name: str, cfg: CompanionConfig) -> None:
     rng = np.random.default_rng(20261224)
     fired = cases = 0
