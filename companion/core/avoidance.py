@@ -116,7 +116,7 @@ class AvoidanceCore:
         """Adopt ``items`` as the operator's plan (downloaded on connect, or changed from outside).
         A new operator plan ends any avoidance bookkeeping: the planner re-plans on it."""
         self.operator_items = list(items)
-        self._operator_wps: list[tuple[int, Waypoint]] | None = None  # its waypoints, converted once
+        self._operator_wps = None  # its waypoints, converted once (_operator_waypoints)
         self.active = avoidance_active
         self.wanted = None
         if avoidance_active is None:

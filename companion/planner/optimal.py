@@ -181,7 +181,7 @@ NO_REJOIN_PENALTY_RS = 1.0  # cost (in RS) of a candidate that does not rejoin i
 ALT_WEIGHT = 1.0  # cost per metre of altitude change (each way)
 OFFSET_EPS_M = 1.0
 ENCOUNTER_HORIZON_FACTOR = 2.0  # candidates are checked over this many look-aheads
-BOUND_SAMPLES = 30  # samples over the look-ahead of the nominal-clear bound (_surely_clear)
+BOUND_SAMPLES = 30  # samples over the horizon of the clear-by-bound test (_surely_clear)
 BOUND_ROUNDING_M = 1.0  # the bound's allowance for rounding (m)
 # The commit margin (planner.commit_extra_m, commit_growth_mps, commit_guard_fraction) and the side
 # memory bound (planner.max_side_tracks) are config keys.
@@ -414,9 +414,8 @@ class OptimalPlanner:
         # head-on, the intruder converges from our left)
         self.encounters: dict[int, Encounter] = {}
         self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0, "gap_searches": 0,
-                         "escapes": 0, "climb_searches": 0}
+                         "escapes": 0, "climb_searches": 0, "bound_clear": 0}
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
-        self.bound_clear_cycles = 0  # cycles whose check a bound made unnecessary (for benchmarks)
         self._v_force = self.limits.cruise_speed_mps  # speed the vehicle holds (m/s)
         self._plan_base_speed = self.limits.cruise_speed_mps  # speed in force when the plan was made
         self._plan_origin = (0.0, 0.0)  # where the plan was made (start of the leg to waypoint 0)
@@ -1085,7 +1084,7 @@ class OptimalPlanner:
             # the commit volume up to the guard) or on the plan, so no threat, and with a plan
             # active nothing past keep or restore (the figures of the check left unset are
             # used only on the way to a re-plan)
-            self.bound_clear_cycles += 1
+            self.counters["bound_clear"] += 1
             nominal_entry = np.full(len(ta), np.inf)
             nominal_clear = nominal_lasting = plan_clear = True
         elif len(ta):
@@ -1140,7 +1139,7 @@ class OptimalPlanner:
             return Decision(action="restore", plan=None, threats=threats, level=level)
         return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin)
 
-    def _paths_surely_clear(self, own: OwnState, paths: list, ta: TrackArrays) -> bool:  # noqa: ANN001
+    def _paths_surely_clear(self, own: OwnState, paths: list, ta: TrackArrays) -> bool:
         """Whether a bound (:meth:`_surely_clear`) proves what :meth:`_check` of ``paths`` would
         find when it leads to no decision beyond none, keep or restore: the route (``paths[0]``)
         entered by no track within ``H`` (inflated as the check inflates), and with a plan active
@@ -1175,7 +1174,9 @@ class OptimalPlanner:
         less ``(|w| + S) dt / 2``. That must exceed the radius of a sphere containing each of the
         track's inflated volumes (a sphere's largest extent, a cylinder's corner), plus a metre
         for rounding. False whenever it cannot be shown: the check then runs as before, so the
-        decision is the same either way."""
+        decision is the same either way. (:func:`common.prefilter` is the looser test of the same
+        kind, against the whole reachable sphere at once: it decides which tracks the planner
+        looks at, this one whether the check is needed.)"""
         H = horizon_s
         lim = self.limits
         s_h = float(np.max(path[1])) if path[1].size else lim.cruise_speed_mps
@@ -1188,10 +1189,9 @@ class OptimalPlanner:
         f = np.linalg.norm(q[:, None, :] + w[:, None, :] * t[None, :, None], axis=-1) - S * t  # (N, T)
         lipschitz = np.linalg.norm(w, axis=-1) + S  # (N,)
         low = (0.5 * (f[:, 1:] + f[:, :-1])).min(axis=1) - 0.5 * lipschitz * dt
-        infl = inflate_m
         # (N, classes): the sphere around each volume of the track's class (the main one always)
-        hv = self._vol_h_m[None, :] + infl[:, None]
-        vv = self._vol_v_m[None, :] + infl[:, None]
+        hv = self._vol_h_m[None, :] + inflate_m[:, None]
+        vv = self._vol_v_m[None, :] + inflate_m[:, None]
         radius = np.where(self._vol_sphere[None, :], np.maximum(hv, vv), np.hypot(hv, vv))
         reach = radius[:, 0]
         if radius.shape[1] > 1:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from helpers import north_route, own, tracks
 
+from bench.bound import CheckAlways  # the planner as it was before the bound: the check in every cycle
 from companion.config import CompanionConfig
 from companion.core.model import ThreatLevel, Waypoint
 from companion.planner import RouteContext
@@ -40,18 +41,6 @@ def _multirotor_cfg() -> CompanionConfig:
 
 def _cylinder_cfg() -> CompanionConfig:
     return dataclasses.replace(CFG, safety=dataclasses.replace(CFG.safety, volume="cylinder", vertical_margin_m=10.0))
-
-
-class _CheckAlways(OptimalPlanner):
-    """The planner as it was before the bound: the nominal check runs in every cycle."""
-
-    def _surely_clear(self, own, path, ta, inflate_m, horizon_s) -> bool:  # noqa: ANN001, ARG002
-        return False
-
-
-def _decision_figures(d):  # noqa: ANN001, ANN202
-    return (d.action, d.level, d.plan is None, tuple(
-        (t.track_id, t.is_radar, t.level, round(t.t_cpa_s, 9), round(t.d_cpa_m, 9), t.t_entry_s) for t in d.threats))
 
 
 def _random_case(rng: np.random.Generator):  # noqa: ANN202
@@ -85,11 +74,11 @@ def test_the_bound_never_changes_a_decision(cfg_name: str, cfg: CompanionConfig)
     fired = cases = 0
     for _ in range(300):
         o, route, trk = _random_case(rng)
-        fast, slow = OptimalPlanner(cfg), _CheckAlways(cfg)
+        fast, slow = OptimalPlanner(cfg), CheckAlways(cfg)
         a = fast.decide(now=0.0, own=o, tracks=trk, route=route)
         b = slow.decide(now=0.0, own=o, tracks=trk, route=route)
         assert a == b, (cfg_name, o, trk)
-        fired += fast.bound_clear_cycles
+        fired += fast.counters["bound_clear"]
         cases += 1
     # not vacuous: the bound settles a good share of these cycles, and leaves the rest to the check
     assert 0.2 * cases < fired < 0.9 * cases, (cfg_name, fired, cases)
@@ -98,11 +87,11 @@ def test_the_bound_never_changes_a_decision(cfg_name: str, cfg: CompanionConfig)
 def test_far_traffic_is_settled_by_the_bound_and_near_traffic_is_not() -> None:
     far = OptimalPlanner(CFG)
     d = far.decide(now=0.0, own=own(), tracks=tracks([[3500, 2500, 100]], [[0, -20, 0]]), route=north_route())
-    assert d.action == "none" and d.level is ThreatLevel.NONE and far.bound_clear_cycles == 1
+    assert d.action == "none" and d.level is ThreatLevel.NONE and far.counters["bound_clear"] == 1
     # 1,000 m ahead, closing at 40 m/s: inside the look-ahead, a threat the check must find
     near = OptimalPlanner(CFG)
     d = near.decide(now=0.0, own=own(), tracks=tracks([[1000, 0, 100]], [[-20, 0, 0]]), route=north_route())
-    assert near.bound_clear_cycles == 0 and d.action == "avoid" and d.threats
+    assert near.counters["bound_clear"] == 0 and d.action == "avoid" and d.threats
 
 
 @pytest.mark.parametrize("speed_mps", [0.0, 20.0, 40.0])
@@ -113,11 +102,11 @@ def test_head_on_swept_across_the_edge_of_the_bound(speed_mps: float) -> None:
     fired = 0
     for d_m in np.arange(1500.0, 5500.0, 10.0):
         trk = tracks([[d_m, 0.0, 100.0]], [[-speed_mps, 0.0, 0.0]])
-        fast, slow = OptimalPlanner(CFG), _CheckAlways(CFG)
+        fast, slow = OptimalPlanner(CFG), CheckAlways(CFG)
         a = fast.decide(now=0.0, own=own(), tracks=trk, route=north_route(length_m=8000.0))
         b = slow.decide(now=0.0, own=own(), tracks=trk, route=north_route(length_m=8000.0))
         assert a == b, d_m
-        fired += fast.bound_clear_cycles
+        fired += fast.counters["bound_clear"]
     assert 0 < fired < 400
 
 
@@ -142,14 +131,14 @@ def test_closed_loop_flies_the_same_with_and_without_the_bound(name: str, settle
     restore); among obstacles or several threats something stays within reach of the plan."""
     sc = load_scenario(SCENARIOS / name)
     cfg = effective_config(CFG, sc)
-    fast, slow = _Counting(cfg), _CheckAlways(cfg)
+    fast, slow = _Counting(cfg), CheckAlways(cfg)
     a = run_scenario(sc, CFG, planner=fast)
     b = run_scenario(sc, CFG, planner=slow)
     # (the summary names the planner class, which differs by construction)
     assert {**a.summary, "strategy": None} == {**b.summary, "strategy": None}
     assert a.events == b.events
     assert a.truth_rows == b.truth_rows
-    assert a.summary["avoidances"] >= 1 and fast.bound_clear_cycles > 0
+    assert a.summary["avoidances"] >= 1 and fast.counters["bound_clear"] > 0
     assert (fast.with_plan > 0) == settles_plan_cycles, fast.with_plan
 
 
@@ -167,7 +156,7 @@ def test_cycle_sequences_with_a_plan_decide_the_same() -> None:
         spd = rng.uniform(0.0, 40.0, n)
         crs = np.pi + rng.uniform(-1.2, 1.2, n)
         vel = np.column_stack([spd * np.cos(crs), spd * np.sin(crs), np.zeros(n)])
-        fast, slow = _Counting(CFG), _CheckAlways(CFG)
+        fast, slow = _Counting(CFG), CheckAlways(CFG)
         route = north_route(length_m=8000.0)
         for k in range(61):
             t = float(k)
@@ -180,3 +169,10 @@ def test_cycle_sequences_with_a_plan_decide_the_same() -> None:
         with_plan += fast.with_plan
     print(f"\n{plans} plans made, {with_plan} cycles with a plan settled by the bound")
     assert plans > 0 and with_plan > 0, (plans, with_plan)
+
+
+def test_the_benchmark_flies_both_ways_alike(capsys: pytest.CaptureFixture[str]) -> None:
+    from bench.bound import main
+
+    assert main(["--encounters", "2", "--variants", "straight"]) == 0
+    assert "summaries identical" in capsys.readouterr().out
