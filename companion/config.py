@@ -216,8 +216,11 @@ class PlannerConfig:
     # close in time (seconds; null: safety.lookahead_s, the trigger before this key). Further out
     # the conflict is a traffic advisory: waiting lets a manoeuvring intruder show where it is
     # going. Radar tracks, stationary tracks and crewed traffic under safety.crewed_volume (a
-    # wider volume needs the longer manoeuvre) trigger within the whole look-ahead.
-    manoeuvre_within_s: float | None = 35.0
+    # wider volume needs the longer manoeuvre) trigger within the whole look-ahead. 25 s since
+    # 2026-12-24 evening (35 s, the corrective level, before): with the heading escapes a late
+    # turn towards us is met, and the later trigger cut the manoeuvring set's nuisance from
+    # 20.6 to 14.8 % with no loss of separation (docs/planner.md).
+    manoeuvre_within_s: float | None = 25.0
     # The trigger for a moving ADS-B track (judged by the main volume, not stale) counts the
     # uncertainty grown since its last report (tracking.coast_sigma_growth_mps) for at most this
     # many seconds: the report interval, so that a missed report alone does not start a manoeuvre

@@ -53,7 +53,7 @@ planner:
   margin_m: 30.0              # path-following allowance added to RS in planned clearances (and the seed's offset)
   alert_margin_m: 0.0         # optimal manoeuvres only when the route enters RS + sigma_factor*sigma + this
                               #   (a pass between that and margin_m is a traffic advisory, no manoeuvre)
-  manoeuvre_within_s: 35.0    # ...and, for moving ADS-B traffic, only once that entry is this close
+  manoeuvre_within_s: 25.0    # ...and, for moving ADS-B traffic, only once that entry is this close
                               #   (an advisory before; null: the whole look-ahead; radar tracks,
                               #   obstacles and crewed traffic under safety.crewed_volume keep it)
   alert_coast_cap_s: 1.0      # ...counting a moving ADS-B track's uncertainty growth since its last report

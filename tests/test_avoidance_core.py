@@ -60,12 +60,12 @@ def test_head_on_threat_asks_for_a_spliced_avoidance_mission() -> None:
     assert r.change.current_seq == 2  # the first inserted item
     assert "manoeuvre" in [e["type"] for e in r.events]
     # the threat was reported first, as an advisory, and the manoeuvre came once the volume was
-    # within planner.manoeuvre_within_s (35 s; the intruder closes at 60 m/s from 3 km)
+    # within planner.manoeuvre_within_s (25 s; the intruder closes at 60 m/s from 3 km)
     kinds = [e["type"] for e in events]
     assert kinds.index("threat") < kinds.index("manoeuvre")
     t_threat = next(e["t_s"] for e in events if e["type"] == "threat")
     assert t_threat < t - 5.0
-    assert (3000.0 - 60.0 * t - 150.0) / 60.0 <= 35.5
+    assert (3000.0 - 60.0 * t - 150.0) / 60.0 <= CompanionConfig().planner.manoeuvre_within_s + 0.5
     assert c.active is None  # nothing is active until the harness says it was applied
 
 

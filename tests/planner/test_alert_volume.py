@@ -99,20 +99,24 @@ def head_on_at(range_m: float, **kw):  # noqa: ANN003, ANN201
     return tracks([[range_m, 0, 100]], [[-40, 0, 0]], **kw)
 
 
-def test_the_default_manoeuvre_time_is_the_corrective_level() -> None:
-    assert WITHIN == CFG.safety.corrective_s == 35.0 < CFG.safety.lookahead_s
+def test_the_default_manoeuvre_time_lies_between_the_warning_and_corrective_levels() -> None:
+    assert CFG.safety.warning_s < WITHIN == 25.0 < CFG.safety.corrective_s < CFG.safety.lookahead_s
 
 
 def test_a_moving_adsb_conflict_beyond_the_manoeuvre_time_is_an_advisory() -> None:
-    far = head_on_at(2800.0)  # enters in 44 s: inside the look-ahead, beyond 35 s
+    far = head_on_at(2800.0)  # enters in 44 s: inside the look-ahead, beyond 25 s
     d = decide(CFG, far)
     assert d.action == "none" and d.plan is None
     assert [t.track_id for t in d.threats] == [1]  # reported: a traffic advisory
     assert d.level.name == "ADVISORY"
     # the whole look-ahead (the trigger before the key) manoeuvres for it at once
     assert decide(with_within(None), far).action == "avoid"
-    # and once it is within 35 s it is a manoeuvre with the default too
-    near = decide(CFG, head_on_at(2000.0))  # 31 s
+    # 31 s out (at the corrective level) it is still an advisory; the old 35 s acted on it
+    corrective = head_on_at(2000.0)
+    assert decide(CFG, corrective).action == "none"
+    assert decide(with_within(35.0), corrective).action == "avoid"
+    # and once it is within 25 s it is a manoeuvre with the default too
+    near = decide(CFG, head_on_at(1500.0))  # 22.5 s
     assert near.action == "avoid" and near.plan.feasible
 
 

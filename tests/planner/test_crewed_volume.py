@@ -141,9 +141,9 @@ def test_check_classes_takes_per_track_growth_by_class_and_rejects_bad_classes()
 
 def test_a_crewed_track_above_the_cylinder_but_inside_the_main_sphere_is_still_a_conflict() -> None:
     # a crewed aircraft 100 m above our level, head-on along our track: over the cylinder's
-    # 76.2 m half-height, inside the 150 m sphere (entered 26 s ahead, within
+    # 76.2 m half-height, inside the 150 m sphere (entered 22 s ahead, within
     # planner.manoeuvre_within_s). The crewed volume adds to the main one.
-    ts = _typed(tracks([[1200, 0, 200]], [[-20, 0, 0]]), [LIGHT])
+    ts = _typed(tracks([[1000, 0, 200]], [[-20, 0, 0]]), [LIGHT])
     for cfg in (OFF, ON):
         assert make_planner(cfg, "optimal").decide(now=0.0, own=own(), tracks=ts, route=north_route()).action == "avoid"
 

@@ -46,7 +46,7 @@ def test_a_late_crossing_that_nothing_ahead_clears_is_escaped_by_turning_away() 
 
 
 def test_escapes_are_not_tried_while_a_route_following_plan_is_clear() -> None:
-    ts = tracks([[1200.0, 60.0, 100.0]], [[-20.0, 0.0, 0.0]])  # head-on, 30 s away
+    ts = tracks([[1000.0, 60.0, 100.0]], [[-20.0, 0.0, 0.0]])  # head-on, 25 s away (the volume 22 s)
     on, off = make_planner(CFG), make_planner(OFF)
     d_on = on.decide(now=0.0, own=own(), tracks=ts, route=north_route())
     d_off = off.decide(now=0.0, own=own(), tracks=ts, route=north_route())
@@ -89,14 +89,20 @@ def test_escapes_can_be_turned_off_and_are_on_by_default() -> None:
 @pytest.mark.parametrize(("index", "rules_of_air"), [(198, False), (254, False), (278, False), (342, True)])
 def test_closed_loop_late_turning_intruders_are_kept_out_of_the_volume(index: int, rules_of_air: bool) -> None:
     """Manoeuvring encounters (seed 1) that lost separation before the escapes: the intruder
-    turned towards the vehicle after the decision. True 3-D separation now stays >= RS."""
+    turned towards the vehicle after the decision. True 3-D separation now stays >= RS.
+    Flown with the manoeuvre time they were found with (35 s): with today's 25 s two of them
+    (278, 342) keep separation even without escapes."""
     from companion.sim.eval.encounters import encounter_scenario, sample_encounter
     from companion.sim.fastsim import run_scenario
 
-    cfg = config_from_dict({"planner": {"rules_of_air": {"enabled": rules_of_air}}})
+    planner = {"rules_of_air": {"enabled": rules_of_air}, "manoeuvre_within_s": 35.0}
+    cfg = config_from_dict({"planner": planner})
     sc = encounter_scenario(sample_encounter(index, 1, "manoeuvring"))
     res = run_scenario(sc, cfg, strategy="optimal", record_truth=False)
     assert res.summary["completed"]
     assert res.summary["min_distance_m"] >= RS
-    off = config_from_dict({"planner": {"rules_of_air": {"enabled": rules_of_air}, "escape_turns_deg": []}})
+    # and with today's default manoeuvre time too
+    today = config_from_dict({"planner": {"rules_of_air": {"enabled": rules_of_air}}})
+    assert run_scenario(sc, today, strategy="optimal", record_truth=False).summary["min_distance_m"] >= RS
+    off = config_from_dict({"planner": {**planner, "escape_turns_deg": []}})
     assert run_scenario(sc, off, strategy="optimal", record_truth=False).summary["min_distance_m"] < RS

@@ -183,9 +183,9 @@ def _side_of(plan) -> float:  # noqa: ANN001
 
 
 def test_open_loop_head_on_offset_right_turns_right_only_when_crewed() -> None:
-    # a head-on 30 m right of our track, 31 s from the volume (inside planner.manoeuvre_within_s):
+    # a head-on 30 m right of our track, 22.5 s from the volume (inside planner.manoeuvre_within_s):
     # without the rules the planner passes away from the miss (left)
-    ts = tracks([(2000.0, 30.0, 100.0)], [(-40.0, 0.0, 0.0)])
+    ts = tracks([(1500.0, 30.0, 100.0)], [(-40.0, 0.0, 0.0)])
     assert _side_of(_first_plan(CFG, _typed(ts, UAV))) < -RS
     assert _side_of(_first_plan(CFG, _typed(ts, LIGHT))) > RS
     off = config_from_dict(OFF)
@@ -196,7 +196,7 @@ def test_open_loop_rule_yields_when_no_compliant_plan_is_clear() -> None:
     # the right side is walled off by obstacles from 200 m to 1100 m east along the encounter:
     # the only clear plans pass the crewed head-on on our right. Safety first: the same plan as
     # for a UAV, clear and feasible
-    head_on = [(2000.0, 30.0, 100.0)]
+    head_on = [(1500.0, 30.0, 100.0)]
     wall = [(float(n), float(e), 100.0) for n in range(300, 3001, 150) for e in range(200, 1101, 150)]
     ts = tracks(head_on + wall, [(-40.0, 0.0, 0.0)] + [(0.0, 0.0, 0.0)] * len(wall))
     radar = np.array([False] + [True] * len(wall))
@@ -380,7 +380,9 @@ def test_crewed_head_on_just_above_us_a_turn_not_a_climb_across_its_level() -> N
 
 @pytest.mark.slow
 def test_crewed_head_on_just_below_us_a_turn_right() -> None:
-    cfg = config_from_dict(CYLINDER)
+    # the drone's climb over it (to 1 extent above its level) fits from 35 s out, not from 25 s
+    # (planner.manoeuvre_within_s, where the cheapest clear plan for a drone is a turn as well)
+    cfg = config_from_dict({**CYLINDER, "planner": {"manoeuvre_within_s": 35.0, **ON["planner"]}})
     sc = lambda et: base("roa_below", [_intruder(et, 4000, 0, 70, -40, 0)])  # noqa: E731
     uav_s, uav_rows = _fly(sc(UAV), cfg, gate_m=50.0)
     _check_safe_cylinder(uav_s)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 from helpers import north_route, own, tracks
 
-from companion.config import CompanionConfig
+from companion.config import CompanionConfig, config_from_dict
 from companion.planner import make_planner
 from companion.planner.trajectory import VehicleLimits, sidestep
 
@@ -27,8 +27,11 @@ def _encounter_494_at_31_s():  # noqa: ANN202
 
 
 def test_the_entry_lead_of_a_faster_offset_uses_the_faster_turn_radius() -> None:
+    # the snapshot was taken with the 35 s manoeuvre time of the day (31 s from the volume);
+    # with today's 25 s that cycle is an advisory, and the plan comes later
+    at_35_s = config_from_dict({"planner": {"manoeuvre_within_s": 35.0}})
     me, ts, route = _encounter_494_at_31_s()
-    d = make_planner(CFG).decide(now=0.0, own=me, tracks=ts, route=route)
+    d = make_planner(at_35_s).decide(now=0.0, own=me, tracks=ts, route=route)
     assert d.action == "avoid" and d.plan.feasible
     first = d.plan.waypoints[0]
     assert d.plan.manoeuvre.value == "faster" and first.speed_mps == pytest.approx(26.0)
