@@ -380,8 +380,8 @@ def test_crewed_head_on_just_above_us_a_turn_not_a_climb_across_its_level() -> N
 
 @pytest.mark.slow
 def test_crewed_head_on_just_below_us_a_turn_right() -> None:
-    # the drone's climb over it (to 1 extent above its level) fits from 35 s out, not from 25 s
-    # (planner.manoeuvre_within_s, where the cheapest clear plan for a drone is a turn as well)
+    # the drone's climb over it fits from 35 s out (planner.manoeuvre_within_s); from 25 s the
+    # cheapest clear plan for a drone is a turn as well, and the contrast is gone
     cfg = config_from_dict({**CYLINDER, "planner": {"manoeuvre_within_s": 35.0, **ON["planner"]}})
     sc = lambda et: base("roa_below", [_intruder(et, 4000, 0, 70, -40, 0)])  # noqa: E731
     uav_s, uav_rows = _fly(sc(UAV), cfg, gate_m=50.0)

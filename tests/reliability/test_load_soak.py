@@ -21,7 +21,9 @@ def test_flood_of_tracks_and_telemetry_keeps_the_cycle_in_its_period_and_ages_ou
 def test_fast_time_soak_has_no_growth_in_memory_or_cycle_time() -> None:
     res = run_soak(900.0, seed=2, window_s=150.0)
     print(f"\nsoak (CI): {res}")
-    assert res["intruders"] >= 30 and res["avoidances"] >= 5
+    # enough avoidance to exercise the loop: 3 avoid decisions with the 25 s manoeuvre time (9 with
+    # 35 s; the later trigger waits out passes that stay clear), among 42 intruders
+    assert res["intruders"] >= 30 and res["avoidances"] >= 3
     assert res["tracks_max"] < 40  # tracks of departed traffic are dropped, not accumulated
     assert res["rss_growth_mib"] < 8.0
     assert res["cycle_p99_last_ms"] < max(3.0 * res["cycle_p99_first_ms"], 50.0)
