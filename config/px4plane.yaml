@@ -41,8 +41,8 @@ planner:
   cycle_hz: 2.0
   margin_m: 30.0              # path-following error, a few tens of metres in wind
   manoeuvre_within_s: 35.0    # moving ADS-B traffic: manoeuvre once the alert volume is this close (the
-                              #   default 25 s was measured on the 20 m/s encounter sets only; a 5 m/s
-                              #   quad needs the longer lead: tests/deploy/test_deploy_presets.py)
+                              #   default 25 s was measured on the 20 m/s encounter sets' 150 m sphere only,
+                              #   not with this preset's 250 m cylinder; docs/deployment.md)
 
 tracking:
   stale_after_s: 3.0

@@ -18,8 +18,8 @@ predicted pass between the two is a traffic advisory without a manoeuvre, which 
 the nuisance rate counted. For moving ADS-B traffic judged by the main volume the alert must
 also come within ``planner.manoeuvre_within_s`` (25 s) rather than ``H``: an advisory first, a
 manoeuvre between the corrective (35 s) and warning (20 s) levels, by when a turning or climbing
-intruder has shown it (radar tracks, obstacles and crewed traffic under ``safety.crewed_volume`` keep ``H``), and
-its alert volume counts the uncertainty grown since its last report for at most
+intruder has shown it (radar tracks, obstacles and crewed traffic under ``safety.crewed_volume``
+keep ``H``), and its alert volume counts the uncertainty grown since its last report for at most
 ``planner.alert_coast_cap_s`` (1 s, the report interval) until it is stale: a missed report
 alone starts no manoeuvre (``TrackSet.sigma_report_m``). No
 entry, or no plan and no alert: action ``none``. Plans, and
