@@ -19,11 +19,18 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/companion demo --out out
 
-## make test: install everything and run the test suite (with the real-autopilot lane when
-## ArduPilot / PX4 SITL are found: ARDUPILOT_SITL_DIR, PX4_SITL_DIR; docs/deployment.md)
+## make test: install everything and run the test suite: all but the real-autopilot lane on
+## TEST_WORKERS pytest-xdist workers (most of those tests wait on loopback sockets and real-time
+## clocks, so 4 workers keep 2 cores busy), then the lane on its own, one test at a time, when
+## ArduPilot / PX4 SITL are found (ARDUPILOT_SITL_DIR, PX4_SITL_DIR; docs/deployment.md); without
+## them the lane skips. Both parts always run; the first failing exit code is make's.
+LANE         := tests/autopilot tests/differential tests/deploy/test_deploy_presets.py
+TEST_WORKERS ?= 4
 test: $(STAMP)
-	@$(PY) -m pytest -q $(PYTEST_ARGS); rc=$$?; \
-	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests (exit 5): a broken suite" >&2; fi; exit $$rc
+	@$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal $(addprefix --ignore=,$(LANE)) $(PYTEST_ARGS); rc=$$?; \
+	$(PY) -m pytest -q $(LANE) $(PYTEST_ARGS); lane=$$?; \
+	for r in $$rc $$lane; do if [ $$r -eq 5 ]; then echo "make test: pytest collected no tests (exit 5): a broken suite" >&2; fi; done; \
+	if [ $$rc -ne 0 ]; then exit $$rc; fi; exit $$lane
 
 ## make test-quick: the development lane, without the tests that start processes or SITL
 test-quick: $(STAMP)
@@ -31,7 +38,7 @@ test-quick: $(STAMP)
 
 ## make test-autopilot: only the real-autopilot lane (ArduPilot Plane/Copter, PX4 quad/plane SITL)
 test-autopilot: $(STAMP)
-	$(PY) -m pytest -q tests/autopilot tests/deploy/test_deploy_presets.py --durations=0 $(PYTEST_ARGS)
+	$(PY) -m pytest -q $(LANE) --durations=0 $(PYTEST_ARGS)
 
 ## make bench: the full evaluation campaign (Table 1, 100k encounters, performance) into out/bench/ (hours)
 bench: $(STAMP)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True,
@@ -45,8 +46,6 @@ _SLOW_FILES = (
 
 
 def pytest_collection_modifyitems(config, items):  # noqa: ANN001 - pytest hook signature
-    import pytest
-
     root = str(config.rootpath)
     for item in items:
         rel = str(item.path)[len(root) + 1:].replace("\\", "/")
@@ -83,9 +82,38 @@ def _children() -> dict[int, str]:
     return out
 
 
+# Under pytest-xdist (`make test` runs the suite on several workers) each worker watches the
+# children and threads of its own process and hands what it found to the controller when it
+# finishes; the controller's own children are those workers, which are not leftovers.
+_xdist_controller = False
+
+
+def pytest_configure(config):  # noqa: ANN001 - pytest hook signature
+    global _xdist_controller
+    _xdist_controller = not hasattr(config, "workerinput") and bool(getattr(config.option, "numprocesses", 0))
+
+
+def pytest_sessionfinish(session, exitstatus):  # noqa: ANN001 - pytest hook signature
+    if hasattr(session.config, "workeroutput"):
+        session.config.workeroutput["outlived"] = {k: list(v) for k, v in _outlived.items()}
+
+
+def _merge_worker_leftovers(node) -> None:  # noqa: ANN001 - an xdist WorkerController
+    worker = node.gateway.id
+    for key, (what, born, last) in node.workeroutput.get("outlived", {}).items():
+        _outlived[f"{worker} {key}"] = (what, born, last)
+
+
+@pytest.hookimpl(optionalhook=True)  # an xdist hook: optional, so the suite still runs without it
+def pytest_testnodedown(node, error):  # noqa: ANN001 - xdist hook signature
+    _merge_worker_leftovers(node)
+
+
 def pytest_runtest_logfinish(nodeid, location):  # noqa: ANN001 - pytest hook signature
     import threading
 
+    if _xdist_controller:
+        return
     module = nodeid.split("::", 1)[0]
     live = {f"pid {pid}": cmd for pid, cmd in _children().items()}
     live.update((f"thread {t.ident}", t.name) for t in threading.enumerate()

@@ -69,7 +69,10 @@ class GroundStation:
 
 @pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
 def test_ground_station_and_status_see_the_companions_avoidance(tmp_path: Path, flavour: str) -> None:
-    run = start_sim(tmp_path, "head_on.yaml", speedup=20.0, flavour=flavour)
+    # --linger-s is sim time: the default 1 s is 50 ms of wall time at 20x, and the restore's
+    # STATUSTEXT follows its read-back, which on a loaded machine (4 test workers on 2 cores)
+    # once came after the sim had gone; 60 s of sim time keeps it routing for 3 s more
+    run = start_sim(tmp_path, "head_on.yaml", speedup=20.0, flavour=flavour, extra=("--linger-s", "60"))
     gcs = GroundStation(run.port)
     status = Proc.start([sys.executable, "-m", "companion", "status", "--connect", f"udpout:127.0.0.1:{run.port}",
                          "--interval", "0.5", "--plain"])
