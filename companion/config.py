@@ -221,6 +221,14 @@ class PlannerConfig:
     # turn towards us is met, and the later trigger cut the manoeuvring set's nuisance from
     # 20.6 to 14.8 % with no loss of separation (docs/planner.md).
     manoeuvre_within_s: float | None = 25.0
+    # ... but never later than this vehicle can still get out of the way: the trigger above is
+    # raised to the time a bank-limited turn and a straight run at cruise speed need to put
+    # the main volume's horizontal extent plus margin_m beside the old track
+    # (trajectory.sideways_escape_s), plus this allowance (seconds: a decision cycle, a verified
+    # upload, the autopilot's response). 20 m/s and a 150 m sphere need 10.7 + 5 s (the 25 s
+    # stands); a 5 m/s quad 235 m aside (config/px4.yaml) needs 47.4 + 5 s. Climbs are not counted: the
+    # altitude band or a crewed aircraft's level may forbid them (docs/planner.md).
+    manoeuvre_reaction_s: float = 5.0
     # The trigger for a moving ADS-B track (judged by the main volume, not stale) counts the
     # uncertainty grown since its last report (tracking.coast_sigma_growth_mps) for at most this
     # many seconds: the report interval, so that a missed report alone does not start a manoeuvre
@@ -274,6 +282,8 @@ class PlannerConfig:
                "alert_coast_cap_s", f"must be a finite number >= 0 (or null: no cap), got {self.alert_coast_cap_s}")
         _check(self.manoeuvre_within_s is None or (self.manoeuvre_within_s > 0 and math.isfinite(self.manoeuvre_within_s)),
                "manoeuvre_within_s", f"must be a finite number > 0 (or null: the look-ahead), got {self.manoeuvre_within_s}")
+        _check(self.manoeuvre_reaction_s >= 0 and math.isfinite(self.manoeuvre_reaction_s), "manoeuvre_reaction_s",
+               f"must be a finite number >= 0 (seconds), got {self.manoeuvre_reaction_s}")
         _check(
             self.sigma_factor >= 0 and math.isfinite(self.sigma_factor),
             "sigma_factor",

@@ -56,6 +56,9 @@ planner:
   manoeuvre_within_s: 25.0    # ...and, for moving ADS-B traffic, only once that entry is this close
                               #   (an advisory before; null: the whole look-ahead; radar tracks,
                               #   obstacles and crewed traffic under safety.crewed_volume keep it)
+  manoeuvre_reaction_s: 5.0   # ...raised to the time this vehicle needs to be RS + margins beside its track
+                              #   (a bank-limited quarter turn, then straight at cruise) plus this:
+                              #   15.7 s here, so 25 s stands; a 5 m/s quad needs 52 s (docs/planner.md)
   alert_coast_cap_s: 1.0      # ...counting a moving ADS-B track's uncertainty growth since its last report
                               #   for at most this long (the report interval: a missed report alone starts
                               #   no manoeuvre) until it goes stale; plans keep all of it. null: no cap

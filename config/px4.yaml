@@ -38,9 +38,8 @@ planner:
   strategy: optimal
   cycle_hz: 2.0
   margin_m: 15.0
-  manoeuvre_within_s: 35.0    # moving ADS-B traffic: manoeuvre once the alert volume is this close (the
-                              #   default 25 s was measured on the 20 m/s encounter sets only; a 5 m/s
-                              #   quad needs the longer lead: tests/deploy/test_deploy_presets.py)
+  # moving ADS-B traffic: the shared 25 s trigger (planner.manoeuvre_within_s) is raised to
+  #   this vehicle's sideways escape, 235 m at 5 m/s: 47.4 s + 5 s reaction = 52.4 s (docs/planner.md)
 
 tracking:
   stale_after_s: 3.0

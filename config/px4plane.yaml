@@ -40,9 +40,8 @@ planner:
   strategy: optimal
   cycle_hz: 2.0
   margin_m: 30.0              # path-following error, a few tens of metres in wind
-  manoeuvre_within_s: 35.0    # moving ADS-B traffic: manoeuvre once the alert volume is this close (the
-                              #   default 25 s was measured on the 20 m/s encounter sets' 150 m sphere only,
-                              #   not with this preset's 250 m cylinder; docs/deployment.md)
+  # moving ADS-B traffic: the shared 25 s trigger (planner.manoeuvre_within_s) is raised to
+  #   this vehicle's sideways escape, 300 m at 15 m/s: 21.3 s + 5 s reaction = 26.3 s (docs/planner.md)
 
 tracking:
   stale_after_s: 3.0

@@ -19,10 +19,11 @@ the nuisance rate counted. For moving ADS-B traffic judged by the main volume th
 also come within ``planner.manoeuvre_within_s`` (25 s) rather than ``H``: an advisory first, a
 manoeuvre between the corrective (35 s) and warning (20 s) levels, by when a turning or climbing
 intruder has shown it (radar tracks, obstacles and crewed traffic under ``safety.crewed_volume``
-keep ``H``), and its alert volume counts the uncertainty grown since its last report for at most
-``planner.alert_coast_cap_s`` (1 s, the report interval) until it is stale: a missed report
-alone starts no manoeuvre (``TrackSet.sigma_report_m``). No
-entry, or no plan and no alert: action ``none``. Plans, and
+keep ``H``; a vehicle that needs longer to get out of the way sideways, plus
+``planner.manoeuvre_reaction_s``, manoeuvres that much earlier), and its alert volume counts the
+uncertainty grown since its last report for at most ``planner.alert_coast_cap_s`` (1 s, the
+report interval) until it is stale: a missed report alone starts no manoeuvre
+(``TrackSet.sigma_report_m``). No entry, or no plan and no alert: action ``none``. Plans, and
 keeping and restoring them, use ``margin_m`` throughout.
 
 **Candidates** (all in one vectorised check, ``(K candidates, S segments, N tracks)``):
@@ -172,7 +173,7 @@ from companion.planner.common import (
 from companion.planner.route import RouteFrame, waypoints_ned
 from companion.planner.rules_of_air import MIN_TRACK_SPEED_MPS, Encounter, classify, complies, crewed_mask, is_crewed
 from companion.planner.sides import SideMemory, pass_sides
-from companion.planner.trajectory import Segments, VehicleLimits, build_segments, sidestep
+from companion.planner.trajectory import Segments, VehicleLimits, build_segments, sideways_escape_s, sidestep
 
 MAX_INTERCEPT_RAD = math.radians(50.0)  # steepest planned crossing angle onto an offset line
 MAX_INTERCEPT_MULTIROTOR_RAD = math.radians(75.0)  # a multirotor can fly (almost) sideways
@@ -407,6 +408,15 @@ class OptimalPlanner:
         self.commit_extra_m = min(cfg.planner.commit_extra_m, *(e for vol in self.volumes
                                                                  for e in (vol.horizontal_extent_m, vol.vertical_extent_m)))
         self.commit_guard_s = cfg.planner.commit_guard_fraction * cfg.safety.lookahead_s
+        # the trigger time for moving ADS-B traffic (planner.manoeuvre_within_s; None: the
+        # look-ahead), raised to what this vehicle needs to get out of the way sideways
+        self.escape_s = sideways_escape_s(
+            self.volume.horizontal_extent_m + cfg.planner.margin_m,
+            self.limits.turn_radius_m(self.limits.cruise_speed_mps),
+            self.limits.cruise_speed_mps,
+        ) + cfg.planner.manoeuvre_reaction_s
+        within = cfg.planner.manoeuvre_within_s
+        self.manoeuvre_within_s: float | None = None if within is None else max(within, self.escape_s)
         self._max_intercept_rad = MAX_INTERCEPT_MULTIROTOR_RAD if cfg.vehicle.type == "multirotor" else MAX_INTERCEPT_RAD
         # rules of the air: the encounter class of each crewed threat (key as in SideMemory),
         # fixed when first classified and kept for the encounter (as the pass sides are): our
@@ -1202,12 +1212,13 @@ class OptimalPlanner:
         """Whether the nominal trajectory (row 0 of ``segs``, already known to enter the volume
         inflated by ``margin_m``) enters, within ``H``, the smaller *alert* volume: inflated by
         the tracks' uncertainty plus ``planner.alert_margin_m`` only -- and, for a moving ADS-B
-        track judged by the main volume, within ``planner.manoeuvre_within_s`` rather than ``H``,
+        track judged by the main volume, within ``planner.manoeuvre_within_s`` (raised to this
+        vehicle's sideways escape time, :attr:`escape_s`) rather than ``H``,
         with its coasting growth capped at ``planner.alert_coast_cap_s`` while it is not stale.
         A predicted pass outside either is a traffic advisory (reported as a threat) but no
         manoeuvre."""
         pc = self.cfg.planner
-        within = self.horizon_s if pc.manoeuvre_within_s is None else min(self.horizon_s, pc.manoeuvre_within_s)
+        within = self.horizon_s if self.manoeuvre_within_s is None else min(self.horizon_s, self.manoeuvre_within_s)
         if pc.alert_margin_m >= pc.margin_m and within >= self.horizon_s and pc.alert_coast_cap_s is None:
             return True
         # A young radar track (fewer than three reports) has a velocity from two positions whose

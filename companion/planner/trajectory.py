@@ -84,6 +84,17 @@ def sidestep(offset_m: float, radius_m: float, speed_mps: float) -> Sidestep:
     return Sidestep(heading_change_rad=theta, along_m=along, time_s=t, curve_time_s=theta / rate)
 
 
+def sideways_escape_s(offset_m: float, radius_m: float, speed_mps: float) -> float:
+    """Seconds a vehicle flying straight at ``speed_mps`` needs to be ``offset_m`` (>= 0) to one
+    side of its old track: a turn of ``radius_m`` (eq 7) of up to 90 degrees, then straight
+    on the new heading. Turning further would bring it back, so offsets beyond ``radius_m``
+    are flown perpendicular to the old track after the quarter turn."""
+    off = abs(offset_m)
+    if off <= radius_m:
+        return radius_m * math.acos(1.0 - off / radius_m) / speed_mps
+    return (0.5 * math.pi * radius_m + off - radius_m) / speed_mps
+
+
 @dataclass(frozen=True, kw_only=True)
 class VehicleLimits:
     """The vehicle limits the planner respects (speeds m/s, bank rad, rates m/s, altitudes m)."""

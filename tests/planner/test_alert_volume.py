@@ -6,6 +6,7 @@ manoeuvre; once triggered, the plan still clears RS + margin_m."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from helpers import north_route, own, plan_min_sep, tracks
 
 from companion.config import CompanionConfig, ConfigError, config_from_dict
 from companion.planner import make_planner
+from companion.planner.trajectory import sideways_escape_s
 
 CFG = CompanionConfig()
 RS = CFG.safety.radius_m
@@ -149,6 +151,72 @@ def test_crewed_traffic_under_the_crewed_volume_triggers_within_the_look_ahead()
     assert decide(on, drone).action == "none"
     # with the crewed volume off a crewed aircraft is judged by the main volume like any other
     assert decide(CFG, crewed).action == "none"
+
+
+# ------------------------------- planner.manoeuvre_reaction_s: the vehicle's own escape time
+@pytest.mark.parametrize(("offset_m", "expected_s"), [
+    (0.0, 0.0),
+    (50.0, 100.0 * math.acos(0.5) / 10.0),  # inside the turn: 10.472 s
+    (100.0, 0.5 * math.pi * 100.0 / 10.0),  # a quarter turn exactly: 15.708 s
+    (300.0, (0.5 * math.pi * 100.0 + 200.0) / 10.0),  # then 200 m straight across: 35.708 s
+])
+def test_the_sideways_escape_time_is_a_quarter_turn_then_straight(offset_m: float, expected_s: float) -> None:
+    # radius 100 m at 10 m/s
+    assert sideways_escape_s(offset_m, 100.0, 10.0) == pytest.approx(expected_s, abs=1e-9)
+    assert sideways_escape_s(-offset_m, 100.0, 10.0) == pytest.approx(expected_s, abs=1e-9)
+
+
+SLOW_QUAD = {"vehicle": {"type": "multirotor", "cruise_speed_mps": 5.0, "min_speed_mps": 0.0, "max_speed_mps": 10.0}}
+
+
+def test_a_slow_vehicle_manoeuvres_as_early_as_its_escape_needs() -> None:
+    quad = config_from_dict(SLOW_QUAD)
+    assert quad.planner.manoeuvre_within_s == 25.0  # configured: the shared default
+    # 180 m (RS + margin_m) sideways at 5 m/s after a 3.6 m quarter turn: 36.4 s, + 5 s reaction
+    r = 25.0 / (9.81 * math.tan(math.radians(35.0)))
+    escape = (0.5 * math.pi * r + 180.0 - r) / 5.0 + 5.0
+    assert make_planner(quad).manoeuvre_within_s == pytest.approx(escape, abs=0.01)
+    assert 41.0 < escape < 42.0
+    # the default 20 m/s vehicle's 10.7 + 5 s needs nothing past the configured 25 s
+    assert make_planner(CFG).manoeuvre_within_s == 25.0
+
+    def head_on(entry_s: float):  # noqa: ANN202 - we fly 5 north, it 40 south: closing at 45 m/s
+        return tracks([[RS + 45.0 * entry_s, 0, 100]], [[-40, 0, 0]])
+
+    def decide_quad(trk, cfg=quad):  # noqa: ANN001, ANN202
+        return make_planner(cfg).decide(now=0.0, own=own(vn=5.0), tracks=trk, route=north_route())
+
+    # 35 s from the volume: the quad manoeuvres (at 25 s it could no longer leave the volume)
+    assert decide_quad(head_on(35.0)).action == "avoid"
+    # 45 s from it, past its escape time: a traffic advisory still
+    d = decide_quad(head_on(45.0))
+    assert d.action == "none" and [t.track_id for t in d.threats] == [1]
+    # a longer reaction allowance brings that forward too
+    slower_link = config_from_dict({**SLOW_QUAD, "planner": {"manoeuvre_reaction_s": 10.0}})
+    assert decide_quad(head_on(45.0), slower_link).action == "avoid"
+
+
+def test_the_presets_escape_times() -> None:
+    from pathlib import Path
+
+    from companion.config import load_config
+
+    root = Path(__file__).resolve().parents[2] / "config"
+    within = {name: make_planner(load_config(root / f"{name}.yaml")).manoeuvre_within_s
+              for name in ("arducopter", "arduplane", "px4", "px4plane")}
+    # the 5 m/s PX4 quad needs 47.4 + 5 s (it lost separation at 25 s in the preset tests),
+    # the 10 m/s copter 24.5 + 5, the 15 m/s PX4 plane 21.3 + 5; ArduPlane's 15.5 + 5 s fits
+    # inside the shared 25 s
+    assert within["px4"] == pytest.approx(52.4, abs=0.1)
+    assert within["arducopter"] == pytest.approx(29.5, abs=0.1)
+    assert within["px4plane"] == pytest.approx(26.2, abs=0.1)
+    assert within["arduplane"] == 25.0
+
+
+@pytest.mark.parametrize("value", [-1.0, float("inf"), float("nan")])
+def test_a_bad_reaction_allowance_is_named(value: float) -> None:
+    with pytest.raises(ConfigError, match="planner.manoeuvre_reaction_s"):
+        config_from_dict({"planner": {"manoeuvre_reaction_s": value}})
 
 
 @pytest.mark.parametrize("value", [0.0, -5.0, float("inf"), float("nan")])
