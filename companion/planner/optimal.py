@@ -369,6 +369,21 @@ class _KnotBatch:
         return table[np.array(rows)], np.array(speeds, dtype=float)
 
 
+def manoeuvre_times(cfg: CompanionConfig) -> tuple[float, float | None]:
+    """``(escape_s, within_s)``: the seconds this vehicle needs to be the main volume's horizontal
+    extent plus ``planner.margin_m`` beside its track (a bank-limited quarter turn, then straight
+    at cruise speed: :func:`~companion.planner.trajectory.sideways_escape_s`) plus
+    ``planner.manoeuvre_reaction_s``; and the trigger time for moving ADS-B traffic,
+    ``planner.manoeuvre_within_s`` raised to ``escape_s`` (None: the whole look-ahead)."""
+    volume = SafetyVolume.from_config(cfg.safety)
+    limits = VehicleLimits.from_config(cfg.vehicle)
+    escape_s = sideways_escape_s(volume.horizontal_extent_m + cfg.planner.margin_m,
+                                 limits.turn_radius_m(limits.cruise_speed_mps),
+                                 limits.cruise_speed_mps) + cfg.planner.manoeuvre_reaction_s
+    within = cfg.planner.manoeuvre_within_s
+    return escape_s, None if within is None else max(within, escape_s)
+
+
 class OptimalPlanner:
     """Multi-threat planner (see the module docstring).
 
@@ -408,15 +423,7 @@ class OptimalPlanner:
         self.commit_extra_m = min(cfg.planner.commit_extra_m, *(e for vol in self.volumes
                                                                  for e in (vol.horizontal_extent_m, vol.vertical_extent_m)))
         self.commit_guard_s = cfg.planner.commit_guard_fraction * cfg.safety.lookahead_s
-        # the trigger time for moving ADS-B traffic (planner.manoeuvre_within_s; None: the
-        # look-ahead), raised to what this vehicle needs to get out of the way sideways
-        self.escape_s = sideways_escape_s(
-            self.volume.horizontal_extent_m + cfg.planner.margin_m,
-            self.limits.turn_radius_m(self.limits.cruise_speed_mps),
-            self.limits.cruise_speed_mps,
-        ) + cfg.planner.manoeuvre_reaction_s
-        within = cfg.planner.manoeuvre_within_s
-        self.manoeuvre_within_s: float | None = None if within is None else max(within, self.escape_s)
+        self.escape_s, self.manoeuvre_within_s = manoeuvre_times(cfg)
         self._max_intercept_rad = MAX_INTERCEPT_MULTIROTOR_RAD if cfg.vehicle.type == "multirotor" else MAX_INTERCEPT_RAD
         # rules of the air: the encounter class of each crewed threat (key as in SideMemory),
         # fixed when first classified and kept for the encounter (as the pass sides are): our

@@ -59,6 +59,7 @@ from companion.mavlink.supervisor import (
     flavour_name,
 )
 from companion.mavlink.vehicle_state import VehicleInfo
+from companion.planner.optimal import manoeuvre_times
 from companion.runtime.link import LinkError
 from companion.runtime.state_file import AvoidanceState, StateFileError, quarantine, read_state, write_state
 from companion.runtime.vehicle_link import MISSION_KINDS, VehicleLink
@@ -197,6 +198,12 @@ class CompanionService:
             log.error("cannot open %s: %s", self.url, exc)
             return 1
         log.info("listening for a vehicle on %s", self.link.conn.local_url())
+        if self.cfg.planner.strategy == "optimal":
+            escape_s, within_s = manoeuvre_times(self.cfg)
+            log.info("moving ADS-B traffic: an advisory until the alert volume is %s ahead (planner.manoeuvre_within_s "
+                     "%s; this vehicle gets out of the way sideways in %.1f s with planner.manoeuvre_reaction_s)",
+                     "the look-ahead" if within_s is None else f"{within_s:.1f} s", self.cfg.planner.manoeuvre_within_s,
+                     escape_s)
         if self.cfg.safety.crewed_volume.enabled and self.cfg.planner.strategy != "optimal":
             log.warning("safety.crewed_volume is only used by planner.strategy optimal; %s checks every track "
                         "against the main volume", self.cfg.planner.strategy)

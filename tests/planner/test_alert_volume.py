@@ -14,6 +14,7 @@ from helpers import north_route, own, plan_min_sep, tracks
 
 from companion.config import CompanionConfig, ConfigError, config_from_dict
 from companion.planner import make_planner
+from companion.planner.optimal import manoeuvre_times
 from companion.planner.trajectory import sideways_escape_s
 
 CFG = CompanionConfig()
@@ -179,6 +180,9 @@ def test_a_slow_vehicle_manoeuvres_as_early_as_its_escape_needs() -> None:
     assert 41.0 < escape < 42.0
     # the default 20 m/s vehicle's 10.7 + 5 s needs nothing past the configured 25 s
     assert make_planner(CFG).manoeuvre_within_s == 25.0
+    assert manoeuvre_times(CFG) == (pytest.approx(15.66, abs=0.01), 25.0)
+    # null (the whole look-ahead) stays null: nothing is later than that
+    assert manoeuvre_times(with_within(None, quad))[1] is None
 
     def head_on(entry_s: float):  # noqa: ANN202 - we fly 5 north, it 40 south: closing at 45 m/s
         return tracks([[RS + 45.0 * entry_s, 0, 100]], [[-40, 0, 0]])
