@@ -21,9 +21,10 @@ demo: $(STAMP)
 
 ## make test: install everything and run the test suite: all but the real-autopilot lane on
 ## TEST_WORKERS pytest-xdist workers (most of those tests wait on loopback sockets and real-time
-## clocks, so 4 workers keep 2 cores busy), then the lane on its own, one test at a time, when
-## ArduPilot / PX4 SITL are found (ARDUPILOT_SITL_DIR, PX4_SITL_DIR; docs/deployment.md); without
-## them the lane skips. Both parts always run; the first failing exit code is make's.
+## clocks, so 4 workers keep 2 cores busy), then the lane on its own (no xdist: it flies its own
+## pool of flights) when ArduPilot / PX4 SITL are found (ARDUPILOT_SITL_DIR, PX4_SITL_DIR;
+## docs/deployment.md); without them the lane skips. Both parts always run; the first failing
+## exit code is make's.
 LANE         := tests/autopilot tests/differential tests/deploy/test_deploy_presets.py
 TEST_WORKERS ?= 4
 test: $(STAMP)

@@ -41,7 +41,7 @@ planner:
   cycle_hz: 2.0
   margin_m: 30.0              # path-following error, a few tens of metres in wind
   # moving ADS-B traffic: the shared 25 s trigger (planner.manoeuvre_within_s) is raised to
-  #   this vehicle's sideways escape, 300 m at 15 m/s: 21.3 s + 5 s reaction = 26.3 s (docs/planner.md)
+  #   this vehicle's sideways escape, 300 m at 15 m/s: 21.2 s + 5 s reaction = 26.2 s (docs/planner.md)
 
 tracking:
   stale_after_s: 3.0

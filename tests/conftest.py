@@ -100,7 +100,8 @@ def pytest_sessionfinish(session, exitstatus):  # noqa: ANN001 - pytest hook sig
 
 def _merge_worker_leftovers(node) -> None:  # noqa: ANN001 - an xdist WorkerController
     worker = node.gateway.id
-    for key, (what, born, last) in node.workeroutput.get("outlived", {}).items():
+    # a worker that crashed hands nothing back (no workeroutput)
+    for key, (what, born, last) in getattr(node, "workeroutput", {}).get("outlived", {}).items():
         _outlived[f"{worker} {key}"] = (what, born, last)
 
 
