@@ -19,19 +19,19 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/companion demo --out out
 
-## make test: install everything and run the test suite: all but the real-autopilot lane on
-## TEST_WORKERS pytest-xdist workers (most of those tests wait on loopback sockets and real-time
-## clocks, so 4 workers keep 2 cores busy), then the lane on its own (no xdist: it flies its own
-## pool of flights) when ArduPilot / PX4 SITL are found (ARDUPILOT_SITL_DIR, PX4_SITL_DIR;
-## docs/deployment.md); without them the lane skips. Both parts always run; the first failing
-## exit code is make's.
+## make test: install everything and run the test suite in two parts that always both run:
+## the tests not marked realtime on TEST_WORKERS pytest-xdist workers, then the realtime ones
+## (processes, the bundled sim at 20x, cycle timing; tests/conftest.py) one at a time in one
+## process, the real-autopilot lane among them when ArduPilot / PX4 SITL are found
+## (ARDUPILOT_SITL_DIR, PX4_SITL_DIR; docs/deployment.md; without them it skips). The first
+## failing exit code is make's.
 LANE         := tests/autopilot tests/differential tests/deploy/test_deploy_presets.py
 TEST_WORKERS ?= 4
 test: $(STAMP)
-	@$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal $(addprefix --ignore=,$(LANE)) $(PYTEST_ARGS); rc=$$?; \
-	$(PY) -m pytest -q $(LANE) $(PYTEST_ARGS); lane=$$?; \
-	for r in $$rc $$lane; do if [ $$r -eq 5 ]; then echo "make test: pytest collected no tests (exit 5): a broken suite" >&2; fi; done; \
-	if [ $$rc -ne 0 ]; then exit $$rc; fi; exit $$lane
+	@$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal -m "not realtime" $(PYTEST_ARGS); rc=$$?; \
+	$(PY) -m pytest -q -m realtime $(PYTEST_ARGS); rt=$$?; \
+	for r in $$rc $$rt; do if [ $$r -eq 5 ]; then echo "make test: pytest collected no tests (exit 5): a broken suite" >&2; fi; done; \
+	if [ $$rc -ne 0 ]; then exit $$rc; fi; exit $$rt
 
 ## make test-quick: the development lane, without the tests that start processes or SITL
 test-quick: $(STAMP)

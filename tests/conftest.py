@@ -45,12 +45,36 @@ _SLOW_FILES = (
 )
 
 
+# `make test` runs the suite in two parts: what is not marked realtime on several pytest-xdist
+# workers, then the realtime tests one at a time. Realtime: the tests whose outcome depends on
+# the wall clock, because they start processes (the bundled sim at 20x, the companion, SITL)
+# or time the decision cycle; on a loaded machine (4 workers on 2 cores) the companion falls
+# behind a 20x sim, and the demo once ended with an avoidance mission still on the vehicle.
+_REALTIME_FILES = (
+    "tests/autopilot/",
+    "tests/differential/",
+    "tests/integration/",
+    "tests/reliability/test_sim_faults.py",
+    "tests/reliability/test_link_faults.py",
+    "tests/reliability/test_mission_faults.py",
+    "tests/reliability/test_load_soak.py",
+    "tests/deploy/test_deploy_ground_station.py",
+    "tests/deploy/test_deploy_status.py",
+    "tests/deploy/test_deploy_presets.py",
+    "tests/link/test_loopback_sim.py",
+    "tests/sim_vehicle/test_sv_loopback.py",
+    "tests/sim_vehicle/test_sv_mavsdk.py",
+)
+
+
 def pytest_collection_modifyitems(config, items):  # noqa: ANN001 - pytest hook signature
     root = str(config.rootpath)
     for item in items:
         rel = str(item.path)[len(root) + 1:].replace("\\", "/")
         if rel.startswith(_SLOW_FILES):
             item.add_marker(pytest.mark.slow)
+        if rel.startswith(_REALTIME_FILES):
+            item.add_marker(pytest.mark.realtime)
 
 
 # Leftovers: a child process or thread a test module started and did not stop keeps talking on
