@@ -18,33 +18,6 @@ settings.register_profile("dev", deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "dev"))
 
 
-# The quick development lane (`make test-quick`, `pytest -m "not slow"`) leaves out the tests
-# that start processes, SITL or long closed loops; `make test` (what CI runs) runs everything.
-# Marked here by file, so a test file needs no marker of its own to join the slow lane.
-_SLOW_FILES = (
-    "tests/autopilot/",
-    "tests/differential/",
-    "tests/integration/",
-    "tests/reliability/test_sim_faults.py",
-    "tests/reliability/test_link_faults.py",
-    "tests/reliability/test_mission_faults.py",
-    "tests/reliability/test_security.py",
-    "tests/reliability/test_bad_input.py",
-    "tests/eval/test_eval_smoke.py",
-    "tests/campaign/",
-    "tests/deploy/test_deploy_ground_station.py",
-    "tests/deploy/test_deploy_status.py",
-    "tests/deploy/test_deploy_presets.py",
-    "tests/link/test_loopback_sim.py",
-    "tests/sim_vehicle/test_sv_loopback.py",
-    "tests/sim_vehicle/test_sv_mavsdk.py",
-    "tests/planner/test_closed_loop.py",
-    "tests/planner/test_churn.py",
-    "tests/fastsim/",
-    "tests/reliability/test_load_soak.py",
-)
-
-
 # `make test` runs the suite in two parts: what is not marked realtime on several pytest-xdist
 # workers, then the realtime tests one at a time. Realtime: the tests whose outcome depends on
 # the wall clock, because they start processes (the bundled sim at 20x, the companion, SITL)
@@ -64,6 +37,19 @@ _REALTIME_FILES = (
     "tests/link/test_loopback_sim.py",
     "tests/sim_vehicle/test_sv_loopback.py",
     "tests/sim_vehicle/test_sv_mavsdk.py",
+)
+
+# The quick development lane (`make test-quick`, `pytest -m "not slow"`) leaves out the tests
+# that start processes, SITL or long closed loops; `make test` (what CI runs) runs everything.
+# Marked here by file, so a test file needs no marker of its own to join the slow lane.
+_SLOW_FILES = _REALTIME_FILES + (
+    "tests/reliability/test_security.py",
+    "tests/reliability/test_bad_input.py",
+    "tests/eval/test_eval_smoke.py",
+    "tests/campaign/",
+    "tests/planner/test_closed_loop.py",
+    "tests/planner/test_churn.py",
+    "tests/fastsim/",
 )
 
 
