@@ -322,6 +322,16 @@ class TrackingConfig:
     # report noise to a third (docs/tracking_fastsim.md); 1: every report's position as it
     # stands (no filter, as before 2026-12-24).
     adsb_position_gain: float = 0.2
+    # The planner's manoeuvre trigger judges an ADS-B track by the uncertainty its filtered
+    # position has (TrackSet.sigma_report_m): the report noise measured from the filter's own
+    # innovations, with position_sigma_m counted as this many reports of prior, cut by what the
+    # filter averages out, plus the lag a biased reported velocity leaves (core/tracking.py).
+    # Plans keep position_sigma_m. null: the trigger takes position_sigma_m as well (as before
+    # 2026-12-25); so does every track while adsb_position_gain is 1.
+    adsb_noise_prior_reports: float | None = 10.0
+    # ... and never below this (m, 1-sigma): what the innovations cannot see, an error all of a
+    # track's reports share (its own GNSS error; NACp 10 is EPU < 10 m at 95 %, 4 m per axis)
+    adsb_sigma_floor_m: float = 4.0
     stationary_speed_mps: float = 0.5  # below this (after 3 updates) a track is observed static
     # A position-only (radar) track's positions of the last this many seconds (at most 20 of them,
     # evenly spaced whatever the report rate) decide whether it is stationary (a least-squares
@@ -351,6 +361,12 @@ class TrackingConfig:
                f"must be a finite number >= 0 (0: off), got {self.stationary_window_s}")
         _check(0 < self.radar_alpha <= 1, "radar_alpha", f"must be in (0, 1], got {self.radar_alpha}")
         _check(0 < self.adsb_position_gain <= 1, "adsb_position_gain", f"must be in (0, 1], got {self.adsb_position_gain}")
+        if self.adsb_noise_prior_reports is not None:
+            v = self.adsb_noise_prior_reports
+            _check(v > 0 and math.isfinite(v), "adsb_noise_prior_reports",
+                   f"must be a finite number > 0 (null: off), got {v}")
+        _check(self.adsb_sigma_floor_m >= 0 and math.isfinite(self.adsb_sigma_floor_m), "adsb_sigma_floor_m",
+               f"must be a finite number >= 0, got {self.adsb_sigma_floor_m}")
         _check(self.stale_after_s > 0, "stale_after_s", f"must be > 0, got {self.stale_after_s}")
         _check(
             self.drop_after_s >= self.stale_after_s,

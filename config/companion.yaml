@@ -96,6 +96,11 @@ tracking:
   radar_alpha: 0.5            # alpha-beta gain when velocity is estimated from positions
   adsb_position_gain: 0.2     # ADS-B position filter gain with the reported velocity (1: each report as it
                               #   stands, no filter; see docs/tracking_fastsim.md)
+  adsb_noise_prior_reports: 10.0 # the manoeuvre trigger judges a filtered ADS-B track by the uncertainty its
+                              #   filter measures (position_sigma_m worth this many reports of prior); plans
+                              #   keep position_sigma_m. null: position_sigma_m for the trigger too
+  adsb_sigma_floor_m: 4.0     # ...never below this: an error all of a track's reports share (its own GNSS
+                              #   error; NACp 10 is EPU < 10 m at 95 %) leaves no trace in the innovations
   stationary_speed_mps: 0.5   # slower than this (after 3 updates): observed static obstacle
   stationary_window_s: 20.0   # a radar track's positions of the last 20 s (20 at most) test it stationary; 0: off
   own_echo_distance_m: 50.0   # an ADS-B track this close to us...

@@ -40,8 +40,12 @@ be equal never merge):
 - Uncertainty (1-sigma, metres) at ``now``: ``sigma = sigma_ref + coast_sigma_growth_mps * age``
   where ``age = now - t_ref``; ``sigma_ref = position_sigma_m`` (doubled while a position-only
   track has no velocity estimate yet). Declared/observed stationary tracks do not grow.
-  ``TrackSet.sigma_report_m`` is ``sigma_ref`` (the planner's manoeuvre trigger caps the growth:
-  ``planner.alert_coast_cap_s``).
+  ``TrackSet.sigma_report_m`` is the uncertainty at the last report that the planner's manoeuvre
+  trigger uses (it caps the growth: ``planner.alert_coast_cap_s``): ``sigma_ref``, except for a
+  filtered ADS-B track, whose filter measures its own (``tracking.adsb_noise_prior_reports``):
+  the report noise estimated from the filter's innovations, with ``position_sigma_m`` as a prior
+  worth that many reports, times what the filter leaves of it, plus the lag a biased reported
+  velocity leaves (:meth:`Tracker._adsb_position`). Plans keep ``sigma_m``.
   A track is ``stale`` (coasting) once ``age > stale_after_s`` and dropped once
   ``age > drop_after_s``.
 - Own echo: ADS-B reports with our ICAO (``tracking.own_icao``), or ADS-B reports co-located
@@ -140,7 +144,7 @@ NO_EMITTER_TYPE = -1
 #: Suspect events kept until drained (oldest dropped first): memory stays bounded under a flood.
 MAX_SUSPECT_EVENTS = 256
 #: A new row's placeholder values until _init_row fills it (never read).
-_NO_FLOATS: list[float] = [0.0] * 9
+_NO_FLOATS: list[float] = [0.0] * 10
 _NO_INTS: list[int] = [0, 0, 0]
 _isfinite = math.isfinite
 _hypot, _sqrt, _dist = math.hypot, math.sqrt, math.dist
@@ -210,8 +214,10 @@ class TrackSet:
     ADS-B track, ``-1`` for radar tracks and reports without one (omitted by a caller: all
     ``-1``); ``updates`` (n,) int64, the reports folded into the track since it was (re)started
     (omitted by a caller: :data:`MATURE_UPDATES`, "settled"); ``sigma_report_m`` (n,) the 1-sigma
-    uncertainty the track had at its last accepted report, ``sigma_m`` without the coasting growth
-    since (omitted by a caller: ``sigma_m``). The arrays are copies: the caller may keep them.
+    uncertainty of the track's position at its last accepted report: for a filtered ADS-B track
+    the measured one (``tracking.adsb_noise_prior_reports``, :meth:`Tracker._adsb_position`),
+    otherwise ``sigma_m`` without the coasting growth since (omitted by a caller: ``sigma_m``).
+    The arrays are copies: the caller may keep them.
     """
 
     t_s: float
@@ -285,9 +291,14 @@ class Tracker:
         self._alloc(min(64, cfg.max_tracks))
         # (is_radar, id) -> the last positions (t, north, east, down) of a position-only track
         self._win: dict[tuple[bool, int], deque[tuple[float, float, float, float]]] = {}
-        # (False, icao) -> [mean innovation north, east, down (m), reports in the filter] of an
-        # ADS-B track whose position is filtered (tracking.adsb_position_gain < 1)
+        # (False, icao) -> the filter state of an ADS-B track whose position is filtered
+        # (tracking.adsb_position_gain < 1): [mean innovation north, east, down (m), reports in
+        # the filter, the sums of the squared innovations horizontal (both axes) and vertical
+        # (m^2), innovations summed]
         self._adsb: dict[tuple[bool, int], list[float]] = {}
+        # per row: its _adsb state (the same list) or None; _sync measures the trigger's
+        # uncertainty (_MEAS) from it once per predict rather than once per report
+        self._st: list[list[float] | None] = []
         self._shadow_born: dict[int, float] = {}  # shadow id -> report time it was created
         self._duplicate_flagged: set[int] = set()  # shadow ids already reported as duplicates
         self._listening_since: float | None = None  # first report time since the last reset
@@ -296,7 +307,8 @@ class Tracker:
 
     # ---------------------------------------------------------------- storage
     # One float matrix per track row with named column views for the vectorised predict():
-    _POS, _VEL, _T, _SIG, _GROW = slice(0, 3), slice(3, 6), 6, 7, 8
+    # _MEAS: the uncertainty at the last report the manoeuvre trigger uses (TrackSet.sigma_report_m).
+    _POS, _VEL, _T, _SIG, _GROW, _MEAS = slice(0, 3), slice(3, 6), 6, 7, 8, 9
     # One int matrix: velocity known (0/1), accepted updates, consecutive jump rejections.
     _KNOWN, _UPD, _JUMPS = 0, 1, 2
     # Write-behind: update() reads and writes a row's floats and ints as Python lists (_fr,
@@ -306,7 +318,7 @@ class Tracker:
     # stationary and suspect arrays are written at once (rarely: new rows, state changes).
 
     def _alloc(self, cap: int) -> None:
-        f = np.zeros((cap, 9), dtype=np.float64)
+        f = np.zeros((cap, 10), dtype=np.float64)
         i = np.zeros((cap, 3), dtype=np.int64)
         ids = np.zeros(cap, dtype=np.int64)
         radar = np.zeros(cap, dtype=bool)
@@ -331,6 +343,14 @@ class Tracker:
             return
         rows = list(dirty)
         fr, ir = self._fr, self._ir
+        prior = self.cfg.adsb_noise_prior_reports
+        if prior is not None and self.cfg.adsb_position_gain < 1.0:
+            cfg, st_rows = self.cfg, self._st
+            for r in rows:
+                st = st_rows[r]
+                if st is not None:
+                    fr[r][self._MEAS] = _adsb_measured_sigma(st, cfg.adsb_position_gain, prior, cfg.position_sigma_m,
+                                                             cfg.adsb_sigma_floor_m)
         self._f[rows] = [fr[r] for r in rows]
         self._i[rows] = [ir[r] for r in rows]
         dirty.clear()
@@ -349,13 +369,14 @@ class Tracker:
                 arr = getattr(self, name)
                 arr[row] = arr[last]
             self._fr[row], self._ir[row], self._sr[row] = self._fr[last], self._ir[last], self._sr[last]
-            self._er[row] = self._er[last]
+            self._er[row], self._st[row] = self._er[last], self._st[last]
             self._dirty.add(row)
             self._rows[(bool(self._radar[row]), int(self._ids[row]))] = row
         self._fr.pop()
         self._ir.pop()
         self._sr.pop()
         self._er.pop()
+        self._st.pop()
         self._dirty.discard(last)
         self._n = last
 
@@ -375,6 +396,7 @@ class Tracker:
         self._ir.append(_NO_INTS)
         self._sr.append(False)
         self._er.append(NO_EMITTER_TYPE)
+        self._st.append(None)
         return row
 
     def __len__(self) -> int:
@@ -389,6 +411,7 @@ class Tracker:
         self._ir.clear()
         self._sr.clear()
         self._er.clear()
+        self._st.clear()
         self._dirty.clear()
         self._win.clear()
         self._adsb.clear()
@@ -469,7 +492,7 @@ class Tracker:
             # Anything else on this path (a duplicate aside) goes to _fold, before any state
             # has changed. tests/tracking/test_update_many.py and test_tracking.py cover it.
             f = self._fr[row]
-            x0, x1, x2, v0, v1, v2, t_ref, sig, grow = f
+            x0, x1, x2, v0, v1, v2, t_ref, sig, grow, _ = f
             dt = t - t_ref
             za = -a_
             if 0.0 <= dt <= cfg.duplicate_window_s and _dist((n_, e_, za), (x0, x1, x2)) <= cfg.duplicate_distance_m:
@@ -501,13 +524,17 @@ class Tracker:
                         rn, re_, rd = n_ - pn, e_ - pe, za - pd
                         st = self._adsb.get(key)
                         if st is None:
-                            st = self._adsb[key] = [0.0, 0.0, 0.0, 1.0]
+                            st = self._adsb[key] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+                            self._st[row] = st  # _MEAS is measured from it at _sync
                         k = st[3] + 1.0
                         if 1.0 / k > g:
                             g = 1.0 / k
                         mn = st[0] + g * (rn - st[0])
                         me = st[1] + g * (re_ - st[1])
                         md = st[2] + g * (rd - st[2])
+                        st[4] += rn * rn + re_ * re_
+                        st[5] += rd * rd
+                        st[6] += 1.0
                         bias_gate = ADSB_BIAS_GATE_SIGMA * cfg.position_sigma_m
                         if mn * mn + me * me + md * md > bias_gate * bias_gate:
                             st[0] = st[1] = st[2] = 0.0
@@ -516,10 +543,11 @@ class Tracker:
                             st[0], st[1], st[2], st[3] = mn, me, md, k
                             n_, e_, za = pn + g * rn, pe + g * re_, pd + g * rd
                     if updates >= STATIONARY_MIN_UPDATES and _sqrt(vn * vn + ve * ve + vd * vd) < cfg.stationary_speed_mps:
-                        self._fr[row] = [n_, e_, za, 0.0, 0.0, 0.0, t, cfg.position_sigma_m, 0.0]
+                        self._fr[row] = [n_, e_, za, 0.0, 0.0, 0.0, t, cfg.position_sigma_m, 0.0, cfg.position_sigma_m]
                         stationary = True
                     else:
-                        self._fr[row] = [n_, e_, za, vn, ve, vd, t, cfg.position_sigma_m, cfg.coast_sigma_growth_mps]
+                        self._fr[row] = [n_, e_, za, vn, ve, vd, t, cfg.position_sigma_m, cfg.coast_sigma_growth_mps,
+                                         cfg.position_sigma_m]  # _MEAS: measured at _sync when filtered
                         stationary = False
                     self._ir[row] = [1, updates, 0]
                     self._dirty.add(row)
@@ -647,6 +675,7 @@ class Tracker:
                 self._remove_row(twin)  # the track has moved to where its shadow was
             return True
 
+        filtered = False
         if vel_valid:
             if dt >= 0.2:
                 mv = v if vel_known else v_rep
@@ -657,6 +686,8 @@ class Tracker:
                     self._mark_suspect(row, "velocity")
             if vel_known and cfg.adsb_position_gain < 1.0 and not is_radar:
                 new_x = self._adsb_position(key, dt, f, z[0], z[1], z[2], v_rep[0], v_rep[1], v_rep[2])
+                self._st[row] = self._adsb[key]  # _MEAS is measured from it at _sync
+                filtered = True
             else:
                 new_x = z
             new_v = v_rep
@@ -677,6 +708,13 @@ class Tracker:
             new_x = (xp[0] + a * r[0], xp[1] + a * r[1], xp[2] + a * r[2])
             new_v = (v[0] + k * r[0], v[1] + k * r[1], v[2] + k * r[2])
 
+        if not filtered:
+            st = self._adsb.get(key)
+            if st is not None:
+                # a position not from the filter (a report without velocity): the filter restarts
+                # from it, and the measured uncertainty is the report's own (_adsb_measured_sigma)
+                st[0] = st[1] = st[2] = 0.0
+                st[3] = 1.0
         updates += 1
         window = None if vel_valid or declared_static else self._win.get(key)
         sampled = False
@@ -707,7 +745,7 @@ class Tracker:
         else:
             out_v = new_v
             growth = cfg.coast_sigma_growth_mps
-        self._fr[row] = [*new_x, *out_v, t, cfg.position_sigma_m, growth]
+        self._fr[row] = [*new_x, *out_v, t, cfg.position_sigma_m, growth, cfg.position_sigma_m]
         self._ir[row] = [1, updates, 0]
         self._dirty.add(row)
         if stationary != self._sr[row]:
@@ -727,7 +765,8 @@ class Tracker:
                        vn: float, ve: float, vd: float) -> tuple[float, float, float]:
         """The filtered position (NED, m) of ADS-B track ``key`` (row floats ``f``: position and
         velocity at its last report, ``dt`` s ago) given a report at ``(zn, ze, zd)`` with reported
-        velocity ``(vn, ve, vd)`` m/s.
+        velocity ``(vn, ve, vd)`` m/s. The filter state it keeps also measures the position's
+        uncertainty, which :meth:`_sync` reads (``TrackSet.sigma_report_m``).
 
         Predicted with the mean of the two reported velocities (exact for a constant turn rate to
         second order), then corrected by gain ``g`` = max(``adsb_position_gain``, 1/k) for the k-th
@@ -738,7 +777,11 @@ class Tracker:
         the filter's own memory) exceeds :data:`ADSB_BIAS_GATE_SIGMA` position sigmas the filter
         restarts at the report, so the lag it can hold stays under 2 sigma (at the defaults: 4 m
         at b = 1 m/s, 12 m at 3, at most 20 m, at 7-10 m/s; a velocity that wrong already puts the
-        prediction b t off at t s ahead)."""
+        prediction b t off at t s ahead).
+
+        The state also sums the squared innovations, from which :func:`_adsb_measured_sigma`
+        measures the position's uncertainty. The flood path in :meth:`update` inlines this: the
+        same expressions in the same order."""
         h = 0.5 * dt
         pn = f[0] + h * (f[3] + vn)
         pe = f[1] + h * (f[4] + ve)
@@ -746,12 +789,15 @@ class Tracker:
         rn, re, rd = zn - pn, ze - pe, zd - pd
         st = self._adsb.get(key)
         if st is None:
-            st = self._adsb[key] = [0.0, 0.0, 0.0, 1.0]
+            st = self._adsb[key] = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
         k = st[3] + 1.0
         g = max(self.cfg.adsb_position_gain, 1.0 / k)
         mn = st[0] + g * (rn - st[0])
         me = st[1] + g * (re - st[1])
         md = st[2] + g * (rd - st[2])
+        st[4] += rn * rn + re * re
+        st[5] += rd * rd
+        st[6] += 1.0
         gate = ADSB_BIAS_GATE_SIGMA * self.cfg.position_sigma_m
         if mn * mn + me * me + md * md > gate * gate:
             st[0] = st[1] = st[2] = 0.0
@@ -811,9 +857,10 @@ class Tracker:
         # No velocity yet: the position is all we know, so widen the uncertainty.
         sigma = cfg.position_sigma_m * (1.0 if known else 2.0)
         growth = 0.0 if stationary else cfg.coast_sigma_growth_mps
-        self._fr[row] = [*z, *v, t, sigma, growth]
+        self._fr[row] = [*z, *v, t, sigma, growth, sigma]
         self._ir[row] = [1 if known else 0, 1, 0]
         self._adsb.pop(key, None)
+        self._st[row] = None
         if known or not cfg.stationary_window_s:
             self._win.pop(key, None)
         else:
@@ -910,8 +957,47 @@ class Tracker:
             age_s=age_c,
             emitter_type=self._emitter[:n].copy(),
             updates=self._i[:n, self._UPD].copy(),
-            sigma_report_m=f[:, self._SIG].copy(),
+            sigma_report_m=f[:, self._MEAS].copy(),
         )
+
+
+def _adsb_measured_sigma(st: list[float], gain: float, prior_reports: float, sigma0_m: float, floor_m: float) -> float:
+    """The 1-sigma uncertainty (m) of a filtered ADS-B position, from its filter state ``st``
+    (:attr:`Tracker._adsb`, the latest report folded in) and ``gain``
+    (``tracking.adsb_position_gain``), at least ``floor_m`` (``tracking.adsb_sigma_floor_m``: an
+    error all the reports share, such as the intruder's own GNSS error, leaves no trace in the
+    innovations).
+
+    The filter's position error variance is ``rho`` report variances: ``rho <- (1 - g)^2 rho +
+    g^2`` with ``g = max(gain, 1/k)`` at the k-th report, so ``1/k`` while the gain is ``1/k``
+    (the mean of k reports) and then geometrically to ``rho_s = gain / (2 - gain)`` (0.11 at 0.2):
+    a function of k alone, evaluated here in closed form. An innovation has variance
+    ``sigma^2 (1 + rho)``; each is normalised by the steady ``1 + rho_s``, which counts the first
+    few innovations (``rho`` larger) as a little noisier than they are: conservative, and it keeps
+    the per-report work to three sums. The report noise, per horizontal axis and vertically, is
+    the mean of those samples with ``sigma0_m`` (``tracking.position_sigma_m``) counted as
+    ``prior_reports`` of them, the larger of the two. The filter leaves ``sqrt(rho)`` of it; a
+    reported velocity that is biased leaves a lag of ``(1 - g)`` times the mean innovation, added
+    in full (the mean's own noise with it: conservative). With reports as noisy as ``sigma0_m``
+    this is about the filter's ``sqrt(rho) sigma0_m`` (0.33 ``sigma0_m`` steady at 0.2) plus the
+    mean's noise; with exact reports it falls as the prior's weight does."""
+    k = st[3]
+    if k <= 1.0:
+        g, rho = 1.0, 1.0  # the first report, or a bias restart: the report as it stands
+    else:
+        g = max(gain, 1.0 / k)
+        k_mean = math.floor(1.0 / gain + 1e-9)  # the last report of the expanding mean (5 at 0.2)
+        if k <= k_mean:
+            rho = 1.0 / k
+        else:
+            rho_s = gain / (2.0 - gain)
+            rho = rho_s + (1.0 / k_mean - rho_s) * (1.0 - gain) ** (2.0 * (k - k_mean))
+    w = 1.0 / (1.0 + gain / (2.0 - gain))
+    n = st[6] + prior_reports
+    prior = prior_reports * sigma0_m * sigma0_m
+    var = max(0.5 * w * st[4] + prior, w * st[5] + prior) / n
+    lag = (1.0 - g) * math.sqrt(st[0] * st[0] + st[1] * st[1] + st[2] * st[2])
+    return max(floor_m, math.sqrt(var * rho) + lag)
 
 
 def window_slope(

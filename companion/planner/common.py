@@ -104,6 +104,7 @@ class TrackArrays:
         self.vel = np.asarray(tracks.vel_ned, float).reshape(-1, 3)[sel]
         self.sigma = np.asarray(tracks.sigma_m, float)[sel]
         self.sigma_report = np.asarray(tracks.sigma_report_m, float)[sel]
+        self.age = np.asarray(tracks.age_s, float)[sel]  # s since each track's last report
         self.stale = np.asarray(tracks.stale)[sel]
         self.stationary = np.asarray(tracks.stationary)[sel]
         # ADSB_EMITTER_TYPE per track (tracking.NO_EMITTER_TYPE for radar and unknown)

@@ -1222,8 +1222,10 @@ class OptimalPlanner:
         track judged by the main volume, within ``planner.manoeuvre_within_s`` (raised to this
         vehicle's sideways escape time, :attr:`escape_s`) rather than ``H``,
         with its coasting growth capped at ``planner.alert_coast_cap_s`` while it is not stale.
-        A predicted pass outside either is a traffic advisory (reported as a threat) but no
-        manoeuvre."""
+        For such a track the configured uncertainty (``tracking.position_sigma_m``) times the
+        entry, and the uncertainty it has (``TrackSet.sigma_report_m``, measured by a filtered
+        ADS-B track) decides whether the volume is entered at all. A predicted pass outside
+        either is a traffic advisory (reported as a threat) but no manoeuvre."""
         pc = self.cfg.planner
         within = self.horizon_s if self.manoeuvre_within_s is None else min(self.horizon_s, self.manoeuvre_within_s)
         if pc.alert_margin_m >= pc.margin_m and within >= self.horizon_s and pc.alert_coast_cap_s is None:
@@ -1237,14 +1239,29 @@ class OptimalPlanner:
         # kept out of the wider cylinder (a longer manoeuvre) is acted on within the look-ahead
         acts_now = ta.is_radar | ta.stationary | (ta.volume_class != 0)
         limit = np.where(acts_now, self.horizon_s, within)
-        inflate = ta.inflate
-        if pc.alert_coast_cap_s is not None:
-            # a missed report alone does not start a manoeuvre: the coasting growth counts for at
-            # most alert_coast_cap_s (the report interval) until the track goes stale
-            capped = np.minimum(ta.sigma, ta.sigma_report + self.cfg.tracking.coast_sigma_growth_mps * pc.alert_coast_cap_s)
-            inflate = np.where(~acts_now & ~ta.stale, pc.sigma_factor * capped, ta.inflate)
-        clr = self._clearance(segs.take(np.zeros(1, np.int64)), ta, inflate + allowance)
-        return bool((clr.track_entry_s[0] <= limit).any())
+        # Whether and when. *When*: the alert volume inflated by the configured uncertainty
+        # (tracking.position_sigma_m at the last report) is entered within the limit. *Whether*:
+        # the predicted miss with the uncertainty the track has (the measured one of a filtered
+        # ADS-B track, tracking.adsb_noise_prior_reports) falls inside the volume at all, within
+        # the look-ahead. A pass outside the measured band is an advisory; a conflict is acted on
+        # exactly when it was before, since a smaller volume is entered later.
+        moving = ~acts_now & ~ta.stale
+        cap = pc.alert_coast_cap_s
+        # a missed report alone does not start a manoeuvre: the coasting growth counts for at
+        # most alert_coast_cap_s (the report interval) until the track goes stale; never more
+        # uncertainty than the plans' own sigma
+        grown = self.cfg.tracking.coast_sigma_growth_mps * (ta.age if cap is None else np.minimum(ta.age, cap))
+        configured = np.maximum(ta.sigma_report, self.cfg.tracking.position_sigma_m)
+        when = np.where(moving, pc.sigma_factor * np.minimum(ta.sigma, configured + grown), ta.inflate)
+        nominal = segs.take(np.zeros(1, np.int64))
+        soon = self._clearance(nominal, ta, when + allowance).track_entry_s[0] <= limit
+        if not soon.any():
+            return False
+        whether = np.where(moving, pc.sigma_factor * np.minimum(ta.sigma, ta.sigma_report + grown), ta.inflate)
+        if bool((whether[soon] >= when[soon]).all()):
+            return True
+        inside = self._clearance(nominal, ta, whether + allowance).track_entry_s[0] <= self.horizon_s
+        return bool((soon & inside).any())
 
     def _remaining_plan(self) -> AvoidancePlan | None:
         if self.plan is None:

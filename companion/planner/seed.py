@@ -269,6 +269,7 @@ class _View:
         self.ids, self.is_radar, self.pos_ned, self.vel_ned = ta.ids, ta.is_radar, ta.pos, ta.vel
         self.sigma_m, self.stationary, self.emitter_type = ta.sigma, ta.stationary, ta.emitter_type
         self.updates, self.sigma_report_m, self.stale = ta.updates, ta.sigma_report, ta.stale
+        self.age_s = ta.age
 
 
 def ta_source(ta: TrackArrays) -> _View:

@@ -135,11 +135,14 @@ def _fly_degraded(index: int, cfg: CompanionConfig, strategy: str = "optimal") -
 @pytest.mark.slow
 def test_closed_loop_degraded_surveillance_a_dropout_costs_no_manoeuvre_and_a_conflict_is_still_avoided() -> None:
     # degraded encounter 45 (15 m noise, 1-2 s latency, 20 % dropouts; seed 1): unequipped the
-    # intruder passes 156 m away. Counting all the growth over dropped reports, optimal
-    # manoeuvred for it; with the cap it flies on
+    # intruder passes 156 m away. Counting all the growth over dropped reports and the
+    # configured 10 m report sigma, optimal manoeuvred for it; with the cap it flies on (the
+    # measured sigma, tracking.adsb_noise_prior_reports, alone would spare it too)
     un = _fly_degraded(45, CFG, "none")
     assert not un["los"] and un["min_distance_m"] > RS
-    assert _fly_degraded(45, with_cap(None))["manoeuvres"] >= 1
+    configured = dataclasses.replace(CFG, tracking=dataclasses.replace(CFG.tracking, adsb_noise_prior_reports=None))
+    assert _fly_degraded(45, with_cap(None, configured))["manoeuvres"] >= 1
+    assert _fly_degraded(45, with_cap(1.0, configured))["manoeuvres"] == 0
     capped = _fly_degraded(45, CFG)
     assert capped["manoeuvres"] == 0 and capped["uploads"] == 0 and capped["completed"]
     # degraded encounter 118: a conflict (59 m unequipped) is still avoided with the plan's margin

@@ -90,13 +90,15 @@ def test_escapes_can_be_turned_off_and_are_on_by_default() -> None:
 def test_closed_loop_late_turning_intruders_are_kept_out_of_the_volume(index: int, rules_of_air: bool) -> None:
     """Manoeuvring encounters (seed 1) that lost separation before the escapes: the intruder
     turned towards the vehicle after the decision. True 3-D separation now stays >= RS.
-    Flown with the manoeuvre time they were found with (35 s): with today's 25 s two of them
-    (278, 342) keep separation even without escapes."""
+    Flown with the manoeuvre time and trigger uncertainty they were found with (35 s, the
+    configured 10 m sigma: ``tracking.adsb_noise_prior_reports`` null): with today's 25 s two of
+    them (278, 342) keep separation even without escapes; today's defaults keep it in all four."""
     from companion.sim.eval.encounters import encounter_scenario, sample_encounter
     from companion.sim.fastsim import run_scenario
 
     planner = {"rules_of_air": {"enabled": rules_of_air}, "manoeuvre_within_s": 35.0}
-    cfg = config_from_dict({"planner": planner})
+    found = {"adsb_noise_prior_reports": None}
+    cfg = config_from_dict({"planner": planner, "tracking": found})
     sc = encounter_scenario(sample_encounter(index, 1, "manoeuvring"))
     res = run_scenario(sc, cfg, strategy="optimal", record_truth=False)
     assert res.summary["completed"]
@@ -104,5 +106,5 @@ def test_closed_loop_late_turning_intruders_are_kept_out_of_the_volume(index: in
     # and with today's default manoeuvre time too
     today = config_from_dict({"planner": {"rules_of_air": {"enabled": rules_of_air}}})
     assert run_scenario(sc, today, strategy="optimal", record_truth=False).summary["min_distance_m"] >= RS
-    off = config_from_dict({"planner": {**planner, "escape_turns_deg": []}})
+    off = config_from_dict({"planner": {**planner, "escape_turns_deg": []}, "tracking": found})
     assert run_scenario(sc, off, strategy="optimal", record_truth=False).summary["min_distance_m"] < RS

@@ -183,4 +183,7 @@ def test_a_shadow_track_is_filtered_like_a_primary() -> None:
     shadow = ts.index_of(0xA1B2C3 | TWIN_BIT, is_radar=False)
     assert shadow is not None
     np.testing.assert_allclose(ts.pos_ned[shadow], ref.pos_ned[0], atol=1e-9)
+    # and both measure its uncertainty alike (tracking.adsb_noise_prior_reports)
+    assert ts.sigma_report_m[shadow] == pytest.approx(float(ref.sigma_report_m[0]), abs=1e-9)
+    assert ts.sigma_report_m[shadow] < CFG.position_sigma_m
     assert both.counters["reinitialised"] == 0
