@@ -79,11 +79,17 @@ async def download_clean(port: int, *, target_system: int = 1) -> list[MissionIt
     from companion.config import MavlinkConfig
 
     # A ground station's download can meet the companion's own transfer (ArduPilot denies a
-    # download while an upload is open) or a loaded machine: like a ground station, try again a
-    # few times. What the vehicle holds is still asserted by the caller. Component 190 (a GCS), so
-    # a sim held for the companion (component 196) stays held.
+    # download while an upload is open) or a loaded machine: like a ground station, try again
+    # for longer than an open upload can last (ArduPilot cancels one after 8 s without progress:
+    # a companion stopped mid-restore leaves one behind). What the vehicle holds is still
+    # asserted by the caller. Component 190 (a GCS), so a sim held for the companion (component
+    # 196) stays held.
     last: MissionError | None = None
-    for _attempt in range(5):
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + 15.0
+    for attempt in range(30):
+        if attempt >= 5 and loop.time() > deadline:
+            break
         async with VehicleLink(MavlinkConfig(system_id=250, component_id=190, heartbeat_timeout_s=3.0,
                                              target_system=target_system),
                                url=f"udpout:127.0.0.1:{port}") as link:
