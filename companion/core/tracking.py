@@ -45,7 +45,8 @@ be equal never merge):
   filtered ADS-B track, whose filter measures its own (``tracking.adsb_noise_prior_reports``):
   the report noise estimated from the filter's innovations, with ``position_sigma_m`` as a prior
   worth that many reports, times what the filter leaves of it, plus the lag a biased reported
-  velocity leaves (:meth:`Tracker._adsb_position`). Plans keep ``sigma_m``.
+  velocity leaves, at least ``tracking.adsb_sigma_floor_m`` (:func:`_adsb_measured_sigma`, once
+  per :meth:`Tracker.predict` for the tracks that reported). Plans keep ``sigma_m``.
   A track is ``stale`` (coasting) once ``age > stale_after_s`` and dropped once
   ``age > drop_after_s``.
 - Own echo: ADS-B reports with our ICAO (``tracking.own_icao``), or ADS-B reports co-located
@@ -215,7 +216,7 @@ class TrackSet:
     ``-1``); ``updates`` (n,) int64, the reports folded into the track since it was (re)started
     (omitted by a caller: :data:`MATURE_UPDATES`, "settled"); ``sigma_report_m`` (n,) the 1-sigma
     uncertainty of the track's position at its last accepted report: for a filtered ADS-B track
-    the measured one (``tracking.adsb_noise_prior_reports``, :meth:`Tracker._adsb_position`),
+    the measured one (``tracking.adsb_noise_prior_reports``, :func:`_adsb_measured_sigma`),
     otherwise ``sigma_m`` without the coasting growth since (omitted by a caller: ``sigma_m``).
     The arrays are copies: the caller may keep them.
     """
@@ -982,17 +983,17 @@ def _adsb_measured_sigma(st: list[float], gain: float, prior_reports: float, sig
     this is about the filter's ``sqrt(rho) sigma0_m`` (0.33 ``sigma0_m`` steady at 0.2) plus the
     mean's noise; with exact reports it falls as the prior's weight does."""
     k = st[3]
+    rho_s = gain / (2.0 - gain)
     if k <= 1.0:
-        g, rho = 1.0, 1.0  # the first report, or a bias restart: the report as it stands
+        g, rho = 1.0, 1.0  # the first report, or a restart: the report as it stands
     else:
         g = max(gain, 1.0 / k)
         k_mean = math.floor(1.0 / gain + 1e-9)  # the last report of the expanding mean (5 at 0.2)
         if k <= k_mean:
             rho = 1.0 / k
         else:
-            rho_s = gain / (2.0 - gain)
             rho = rho_s + (1.0 / k_mean - rho_s) * (1.0 - gain) ** (2.0 * (k - k_mean))
-    w = 1.0 / (1.0 + gain / (2.0 - gain))
+    w = 1.0 / (1.0 + rho_s)
     n = st[6] + prior_reports
     prior = prior_reports * sigma0_m * sigma0_m
     var = max(0.5 * w * st[4] + prior, w * st[5] + prior) / n
