@@ -128,17 +128,25 @@ def markdown(res: dict[str, Any], command: str = "") -> str:
     if orows:
         ostrats = [s for s in strategies if s != "none"]
         lines += ["", "Against the path oracle (`companion/sim/eval/oracle.py`: perfect knowledge of the static "
-                  "field, a lattice search for a path >= RS from every obstacle inside the altitude band; stationary "
-                  "rows only). Feasible = the oracle found a clear path (a proof); success among feasible with its "
-                  "interval; path ratio = flown length / the oracle's path length over the arenas solved "
-                  "(median / p95).", "",
-                  "| stationary | arenas | feasible | " + " | ".join(f"{s} success among feasible" for s in ostrats)
+                  "field, a lattice search for a path >= RS from every obstacle inside the altitude band; for the "
+                  "mixed rows `companion/sim/eval/timed_oracle.py`, which also knows the moving traffic's "
+                  "straight-line future and keeps RS from it, with 45-degree turns per cell, loiters of one orbit "
+                  "or more and the time limit, by weighted A* (weight 1.2: its path lengths are upper bounds)). "
+                  "Feasible = the oracle found a clear path (a proof); exhausted = arenas whose timed search hit "
+                  "its budget (counted infeasible); loitering = feasible arenas whose oracle path waits in an orbit; "
+                  "success among feasible with its interval; path ratio = flown "
+                  "length / the oracle's path length over the arenas solved (median / p95).", "",
+                  "| stationary | moving | arenas | feasible | exhausted | oracle path median | loitering | "
+                  + " | ".join(f"{s} success among feasible" for s in ostrats)
                   + " | " + " | ".join(f"{s} path ratio" for s in ostrats) + " |",
-                  "|" + "---|" * (3 + 2 * len(ostrats))]
+                  "|" + "---|" * (7 + 2 * len(ostrats))]
         for row in orows:
             o = row["oracle"]
             first = next(v for v in o.values() if v is not None)
-            cells = [str(row["stationary"]), str(first["arenas"]), str(first["feasible"])]
+            cells = [str(row["stationary"]), str(row["moving"]), str(first["arenas"]), str(first["feasible"]),
+                     str(first.get("exhausted", 0)),
+                     "n/a" if first.get("oracle_path_median_m") is None else f"{first['oracle_path_median_m']:,.0f} m",
+                     str(first.get("loitering", 0)) if row["moving"] else "-"]
             for s in ostrats:
                 e = o[s]["success_among_feasible"]
                 cells.append("n/a" if e["value"] is None else
@@ -151,6 +159,8 @@ def markdown(res: dict[str, Any], command: str = "") -> str:
     for s, d in res["density"].items():
         for fam in ("stationary", "mixed"):
             x = d[fam]
+            if not x.get("rows", 1):
+                continue  # no row of this family was run
             where = f"first below at {x['first_below'][0]}/{x['first_below'][1]}" if x["first_below"] else "never (in the rows run)"
             lines.append(f"- {s}, {fam} rows: holds >= 95 % up to {x['holds_to_total']} obstacles; {where}")
     g = res.get("goal")
@@ -191,9 +201,10 @@ def plot(res: dict[str, Any], path: Path) -> bool:
         ax.set_xlabel("obstacles (stationary + moving)")
         ax.set_title(fam)
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("success (%)")
-    axes[0].set_ylim(-5, 105)
-    axes[0].legend(fontsize=8)
+    shown = [ax for ax in axes if ax.get_visible()] or [axes[0]]  # the family run when only one was
+    shown[0].set_ylabel("success (%)")
+    shown[0].set_ylim(-5, 105)
+    shown[0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

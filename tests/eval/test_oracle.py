@@ -140,4 +140,4 @@ def test_table1_arena_oracle_and_row_figures() -> None:
     assert row["arenas"] == 3 and row["feasible"] == 2
     assert row["success_among_feasible"]["k"] == 1 and row["success_among_feasible"]["n"] == 2
     assert row["path_ratio_median"] == pytest.approx(1.1)
-    assert oracle_row([{**records[0], "oracle": None}], "optimal") is None  # a mixed row: no oracle
+    assert oracle_row([{**records[0], "oracle": None}], "optimal") is None  # a record without an oracle (an older results file)

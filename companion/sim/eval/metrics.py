@@ -145,10 +145,13 @@ def table1_row(records: Sequence[dict[str, Any]], strategy: str) -> dict[str, An
 
 
 def oracle_row(records: Sequence[dict[str, Any]], strategy: str) -> dict[str, Any] | None:
-    """Against the path oracle (records' ``oracle``, static rows only; None for a row without
-    it): ``feasible`` arenas (a clear path exists), ``success_among_feasible`` with its interval,
-    and over the feasible arenas ``strategy`` solved, flown path length / the oracle's
-    (``path_ratio_median``, ``path_ratio_p95``; 1.0 = as short as the oracle's path)."""
+    """Against the path oracle (records' ``oracle``, :func:`companion.sim.eval.oracle.arena_oracle`;
+    None for a row without it): ``feasible`` arenas (a clear path exists), ``exhausted`` (arenas
+    whose timed search hit its budget, counted as infeasible), ``oracle_path_median_m`` (the
+    oracle's path length over the feasible arenas), ``loitering`` (feasible arenas whose timed
+    oracle path loiters), ``success_among_feasible`` with
+    its interval, and over the feasible arenas ``strategy`` solved, flown path length / the
+    oracle's (``path_ratio_median``, ``path_ratio_p95``; 1.0 = as short as the oracle's path)."""
     if not records or any(r.get("oracle") is None for r in records):
         return None
     feasible = [r for r in records if r["oracle"]["feasible"]]
@@ -158,6 +161,9 @@ def oracle_row(records: Sequence[dict[str, Any]], strategy: str) -> dict[str, An
     return {
         "arenas": len(records),
         "feasible": len(feasible),
+        "exhausted": sum(bool(r["oracle"].get("exhausted", False)) for r in records),
+        "oracle_path_median_m": float(np.median([r["oracle"]["path_length_m"] for r in feasible])) if feasible else None,
+        "loitering": sum(bool(r["oracle"].get("loiter_s")) for r in feasible),
         "success_among_feasible": proportion(len(solved), len(feasible)).as_dict(),
         "path_ratio_median": float(np.median(ratios)) if ratios.size else None,
         "path_ratio_p95": quantile(ratios, 0.95),

@@ -28,7 +28,9 @@ What it is, precisely:
 * ``path_length_m`` is the length of the polyline found, an upper bound on the true shortest
   path (a few per cent above it). The turn radius is not modelled (58 m at 20 m/s and 35 deg of
   bank, small against the 300 m gaps that matter), nor is the time of flight: this is for
-  stationary obstacles only.
+  stationary obstacles only. :mod:`companion.sim.eval.timed_oracle` adds moving traffic (and
+  the turn limit) on the same lattice (:func:`build_lattice`); :func:`arena_oracle` picks
+  between the two.
 """
 
 from __future__ import annotations
@@ -44,7 +46,10 @@ from numpy.typing import ArrayLike, NDArray
 if TYPE_CHECKING:
     from companion.sim.eval.arena import ArenaSpec
 
-__all__ = ["OracleResult", "arena_oracle", "segment_clearance_m", "static_oracle"]
+__all__ = ["ARENA_WEIGHT", "Lattice", "OracleResult", "arena_oracle", "build_lattice", "clear_nodes", "segment_clearance_m",
+           "static_oracle"]
+
+ARENA_WEIGHT = 1.2  # arena_oracle's A* weight with movers (see companion.sim.eval.timed_oracle)
 
 # Horizontal moves of the lattice (north, east steps in cells).
 _MOVES = tuple((di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0))
@@ -80,27 +85,46 @@ def segment_clearance_m(a: ArrayLike, b: ArrayLike, centres: ArrayLike) -> float
     return float(np.sqrt(np.min(np.einsum("ij,ij->i", gap, gap))))
 
 
-def static_oracle(
-    obstacles: ArrayLike,
-    start: ArrayLike,
-    goal: ArrayLike,
-    *,
-    rs_m: float,
-    min_alt_m: float,
-    max_alt_m: float,
-    climb_gradient: float,
-    descent_gradient: float,
-    cell_m: float = 50.0,
-    layer_m: float = 10.0,
-    margin_m: float | None = None,
-) -> OracleResult:
-    """The oracle for ``obstacles`` (``(n, 3)``: north, east, altitude of each centre, metres)
-    between ``start`` and ``goal`` (``(3,)`` each, same frame; both must be clear by RS and
-    inside the band). ``rs_m``: required separation (m). ``climb_gradient`` /
-    ``descent_gradient``: the largest altitude change per metre flown horizontally (e.g. max
-    climb rate / cruise speed). ``cell_m``, ``layer_m``: lattice spacing (m). ``margin_m``: how
-    far beyond the obstacles, start and goal the lattice reaches (default RS + 3 cells, so that
-    a path around the whole field is on it). Raises ValueError naming a bad argument."""
+@dataclass(frozen=True, kw_only=True)
+class Lattice:
+    """The oracles' search lattice (:func:`build_lattice`). ``north`` (ni,), ``east`` (nj,),
+    ``alt`` (nk,): node coordinates (m); ``free`` (ni, nj, nk): nodes at least ``need_m`` from
+    every obstacle centre, so that every edge between free nodes is >= RS from every obstacle;
+    ``moves``: ``(di, dj, dk, length_m)`` of every edge (8 horizontal neighbours, level or one
+    layer up or down where the gradient allows); ``edge_m``: the longest edge; the validated
+    ``obstacles`` (n, 3), ``start`` and ``goal`` (3,)."""
+
+    north: NDArray[np.float64]
+    east: NDArray[np.float64]
+    alt: NDArray[np.float64]
+    free: NDArray[np.bool_]
+    moves: tuple[tuple[int, int, int, float], ...]
+    edge_m: float
+    need_m: float
+    min_alt_m: float
+    cell_m: float
+    layer_m: float
+    obstacles: NDArray[np.float64]
+    start: NDArray[np.float64]
+    goal: NDArray[np.float64]
+
+    def node_of(self, p: NDArray[np.float64]) -> tuple[int, int, int]:
+        """The node nearest ``p`` (north, east, alt), its layer clamped into the band."""
+        nk = self.alt.shape[0]
+        return (int(round((p[0] - self.north[0]) / self.cell_m)), int(round((p[1] - self.east[0]) / self.cell_m)),
+                int(min(max(round((p[2] - self.min_alt_m) / self.layer_m), 0), nk - 1)))
+
+    def position(self, node: tuple[int, int, int]) -> NDArray[np.float64]:
+        """``(3,)`` north, east, alt (m) of ``node``."""
+        return np.array([self.north[node[0]], self.east[node[1]], self.alt[node[2]]])
+
+
+def build_lattice(obstacles: ArrayLike, start: ArrayLike, goal: ArrayLike, *, rs_m: float, min_alt_m: float,
+                  max_alt_m: float, climb_gradient: float, descent_gradient: float, cell_m: float = 50.0,
+                  layer_m: float = 10.0, margin_m: float | None = None) -> Lattice:
+    """Validate the oracle's arguments (see :func:`static_oracle`; ValueError naming the bad one)
+    and build its lattice, anchored on the start and reaching ``margin_m`` beyond the obstacles,
+    start and goal."""
     obs = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
     s = np.asarray(start, dtype=np.float64)
     g = np.asarray(goal, dtype=np.float64)
@@ -134,26 +158,7 @@ def static_oracle(
     # Longest edge: a diagonal with one layer of climb or descent.
     edge_m = math.sqrt(2.0 * cell_m * cell_m + layer_m * layer_m)
     need = math.sqrt(rs_m * rs_m + 0.25 * edge_m * edge_m)
-    free = np.ones((ni, nj, nk), dtype=bool)
-    reach = int(math.ceil(need / cell_m))
-    for on, oe, oa in obs:
-        ci = int(round((on - lo[0]) / cell_m))
-        cj = int(round((oe - lo[1]) / cell_m))
-        i0, i1 = max(ci - reach, 0), min(ci + reach + 1, ni)
-        j0, j1 = max(cj - reach, 0), min(cj + reach + 1, nj)
-        dn = (north[i0:i1] - on)[:, None, None]
-        de = (east[j0:j1] - oe)[None, :, None]
-        da = (alt - oa)[None, None, :]
-        free[i0:i1, j0:j1, :] &= dn * dn + de * de + da * da >= need * need
-
-    def node_of(p: NDArray[np.float64]) -> tuple[int, int, int]:
-        return (int(round((p[0] - lo[0]) / cell_m)), int(round((p[1] - lo[1]) / cell_m)),
-                int(min(max(round((p[2] - min_alt_m) / layer_m), 0), nk - 1)))
-
-    src, dst = node_of(s), node_of(g)
-    if not (free[src] and free[dst]):
-        return OracleResult(feasible=False, path_length_m=None, waypoints=np.zeros((0, 3)), expanded=0,
-                            cell_m=cell_m, layer_m=layer_m)
+    free = clear_nodes(obs, north, east, alt, need)
     # Moves: (di, dj, dk, length); a climb or descent of one layer only where the gradient allows.
     moves = []
     for di, dj in _MOVES:
@@ -163,6 +168,64 @@ def static_oracle(
             moves.append((di, dj, 1, math.hypot(h, layer_m)))
         if layer_m <= descent_gradient * h:
             moves.append((di, dj, -1, math.hypot(h, layer_m)))
+    return Lattice(north=north, east=east, alt=alt, free=free, moves=tuple(moves), edge_m=edge_m, need_m=need,
+                   min_alt_m=float(min_alt_m), cell_m=float(cell_m), layer_m=float(layer_m), obstacles=obs, start=s,
+                   goal=g)
+
+
+def clear_nodes(obs: NDArray[np.float64], north: NDArray[np.float64], east: NDArray[np.float64],
+                alt: NDArray[np.float64], need_m: float) -> NDArray[np.bool_]:
+    """``(ni, nj, nk)`` bool: lattice nodes at least ``need_m`` from every centre of ``obs``."""
+    cell_n = float(north[1] - north[0]) if len(north) > 1 else 1.0
+    cell_e = float(east[1] - east[0]) if len(east) > 1 else 1.0
+    ni, nj, nk = len(north), len(east), len(alt)
+    free = np.ones((ni, nj, nk), dtype=bool)
+    reach_i, reach_j = int(math.ceil(need_m / cell_n)), int(math.ceil(need_m / cell_e))
+    for on, oe, oa in obs:
+        ci = int(round((on - north[0]) / cell_n))
+        cj = int(round((oe - east[0]) / cell_e))
+        i0, i1 = max(ci - reach_i, 0), min(ci + reach_i + 1, ni)
+        j0, j1 = max(cj - reach_j, 0), min(cj + reach_j + 1, nj)
+        if i0 >= i1 or j0 >= j1:
+            continue
+        dn = (north[i0:i1] - on)[:, None, None]
+        de = (east[j0:j1] - oe)[None, :, None]
+        da = (alt - oa)[None, None, :]
+        free[i0:i1, j0:j1, :] &= dn * dn + de * de + da * da >= need_m * need_m
+    return free
+
+
+def static_oracle(
+    obstacles: ArrayLike,
+    start: ArrayLike,
+    goal: ArrayLike,
+    *,
+    rs_m: float,
+    min_alt_m: float,
+    max_alt_m: float,
+    climb_gradient: float,
+    descent_gradient: float,
+    cell_m: float = 50.0,
+    layer_m: float = 10.0,
+    margin_m: float | None = None,
+) -> OracleResult:
+    """The oracle for ``obstacles`` (``(n, 3)``: north, east, altitude of each centre, metres)
+    between ``start`` and ``goal`` (``(3,)`` each, same frame; both must be clear by RS and
+    inside the band). ``rs_m``: required separation (m). ``climb_gradient`` /
+    ``descent_gradient``: the largest altitude change per metre flown horizontally (e.g. max
+    climb rate / cruise speed). ``cell_m``, ``layer_m``: lattice spacing (m). ``margin_m``: how
+    far beyond the obstacles, start and goal the lattice reaches (default RS + 3 cells, so that
+    a path around the whole field is on it). Raises ValueError naming a bad argument."""
+    lat = build_lattice(obstacles, start, goal, rs_m=rs_m, min_alt_m=min_alt_m, max_alt_m=max_alt_m,
+                        climb_gradient=climb_gradient, descent_gradient=descent_gradient, cell_m=cell_m,
+                        layer_m=layer_m, margin_m=margin_m)
+    obs, s, g = lat.obstacles, lat.start, lat.goal
+    north, east, alt, free, moves = lat.north, lat.east, lat.alt, lat.free, lat.moves
+    ni, nj, nk = free.shape
+    src, dst = lat.node_of(s), lat.node_of(g)
+    if not (free[src] and free[dst]):
+        return OracleResult(feasible=False, path_length_m=None, waypoints=np.zeros((0, 3)), expanded=0,
+                            cell_m=cell_m, layer_m=layer_m)
     gi, gj, gk = dst
     gpos = (north[gi], east[gj], alt[gk])
 
@@ -245,31 +308,64 @@ def _shortcut(path: NDArray[np.float64], obs: NDArray[np.float64], rs_m: float, 
     return np.array(out)
 
 
-def arena_oracle(arena: "ArenaSpec", obstacles: ArrayLike, *, cell_m: float = 50.0,
-                 layer_m: float = 10.0) -> dict[str, object]:
-    """:func:`static_oracle` for a Table 1 arena (``companion.sim.eval.arena.ArenaSpec``) whose
-    stationary obstacle centres are ``obstacles`` (``(n, 3)`` north, east, altitude, metres):
-    leg by leg along the arena's route, the band and the gradients of its airframe. A JSON-able
-    dict: ``feasible`` (every leg), ``path_length_m`` (their sum, None if infeasible),
-    ``legs``, ``expanded`` (A* nodes, all legs), ``cell_m``, ``layer_m``. A route point closer
-    than RS to an obstacle makes the arena infeasible (the mission must fly through it)."""
+def arena_oracle(arena: "ArenaSpec", obstacles: ArrayLike, *, movers_pos: ArrayLike | None = None,
+                 movers_vel: ArrayLike | None = None, cell_m: float = 50.0, layer_m: float = 10.0,
+                 max_expansions: int | None = None, weight: float = ARENA_WEIGHT) -> dict[str, object]:
+    """The oracle for a Table 1 arena (``companion.sim.eval.arena.ArenaSpec``) whose stationary
+    obstacle centres are ``obstacles`` (``(n, 3)`` north, east, altitude, metres) and, for the
+    mixed rows, whose movers start at ``movers_pos`` (``(m, 3)``, at time 0) and fly straight at
+    ``movers_vel`` (``(m, 3)``, m/s): :func:`static_oracle` without movers, else
+    :func:`companion.sim.eval.timed_oracle.timed_oracle` from time 0 at cruise speed, by the
+    arena's time limit, loitering on the airframe's turn radius, with A* ``weight`` (1.2 by
+    default: the timed oracle's lengths are then upper bounds, within 1.2 times the best on the
+    lattice, at a small fraction of plain A*'s cost in dense fields). Leg by leg along the arena's
+    route (with movers, each leg starts when the last one arrived), the band and the gradients of
+    its airframe. A JSON-able dict: ``feasible`` (every leg), ``path_length_m`` (their sum, None
+    if infeasible), ``legs``, ``expanded`` (search nodes, all legs), ``cell_m``, ``layer_m``, and
+    with movers ``time_s`` (arrival), ``loiter_s``, ``exhausted`` (a leg's search hit its
+    budget), ``movers`` and ``weight``. A route point closer than RS to an obstacle makes the arena infeasible (the mission
+    must fly through it)."""
+    from companion.sim.eval.timed_oracle import DEFAULT_MAX_EXPANSIONS, timed_oracle
+
     cruise = arena.cruise_speed_mps
     climb = float(arena.vehicle.get("max_climb_mps", 5.0)) / cruise
     descent = float(arena.vehicle.get("max_descent_mps", 4.0)) / cruise
+    m0 = np.zeros((0, 3)) if movers_pos is None else np.asarray(movers_pos, np.float64).reshape(-1, 3)
+    vm = np.zeros((0, 3)) if movers_vel is None else np.asarray(movers_vel, np.float64).reshape(-1, 3)
+    timed = len(m0) > 0
+    bank = math.radians(float(arena.vehicle.get("max_bank_deg", 35.0)))
+    turn_r = cruise * cruise / (9.80665 * math.tan(bank))
+    t_max = arena.time_limit_factor * arena.nominal_time_s
     pts = [np.array([p.north_m, p.east_m, p.alt_m], dtype=np.float64) for p in arena.route]
-    total, expanded, feasible = 0.0, 0, True
+    total, expanded, feasible, t, loiter, exhausted = 0.0, 0, True, 0.0, 0.0, False
+    obs = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
+    # a route point inside an obstacle's RS: the mission must fly through it (checked here rather
+    # than by catching the oracles' ValueError, which would hide a bad argument)
+    if len(obs) and any(float(np.min(np.linalg.norm(obs - p, axis=1))) < arena.safety_radius_m for p in pts):
+        feasible = False
+        pts = pts[:1]
     for a, b in zip(pts, pts[1:]):
-        try:
+        if timed:
+            r = timed_oracle(obstacles, m0, vm, a, b, rs_m=arena.safety_radius_m, min_alt_m=arena.min_alt_m,
+                             max_alt_m=arena.max_alt_m, climb_gradient=climb, descent_gradient=descent,
+                             speed_mps=cruise, min_speed_mps=float(arena.vehicle.get("min_speed_mps", 14.0)),
+                             turn_radius_m=turn_r, t0_s=t, t_max_s=t_max, cell_m=cell_m, layer_m=layer_m,
+                             max_expansions=max_expansions or DEFAULT_MAX_EXPANSIONS, weight=weight)
+        else:
             r = static_oracle(obstacles, a, b, rs_m=arena.safety_radius_m, min_alt_m=arena.min_alt_m,
                               max_alt_m=arena.max_alt_m, climb_gradient=climb, descent_gradient=descent,
                               cell_m=cell_m, layer_m=layer_m)
-        except ValueError:  # a route point inside an obstacle's RS
-            feasible = False
-            break
         expanded += r.expanded
         if not r.feasible:
             feasible = False
+            exhausted = bool(getattr(r, "exhausted", False))
             break
         total += float(r.path_length_m or 0.0)
-    return {"feasible": feasible, "path_length_m": round(total, 1) if feasible else None, "legs": len(pts) - 1,
-            "expanded": expanded, "cell_m": cell_m, "layer_m": layer_m}
+        if timed:
+            t, loiter = float(r.time_s), loiter + float(r.loiter_s)
+    out: dict[str, object] = {"feasible": feasible, "path_length_m": round(total, 1) if feasible else None,
+                              "legs": len(arena.route) - 1, "expanded": expanded, "cell_m": cell_m, "layer_m": layer_m}
+    if timed:
+        out.update({"time_s": round(t, 2) if feasible else None, "loiter_s": round(loiter, 2) if feasible else None,
+                    "exhausted": exhausted, "movers": len(m0), "weight": weight})
+    return out

@@ -174,10 +174,10 @@ def run_encounter(index: int, *, seed: int = 1, variant: str = "straight",
 def run_arena(arena: Any, n_static: int, n_moving: int, index: int, *, seed: int = 1,
               strategies: tuple[str, ...] = STRATEGIES, cfg: CompanionConfig | None = None) -> dict[str, Any]:
     """Arena ``index`` of a Table 1 row flown with each strategy; each outcome gets ``success``
-    (true separation never below RS and the mission completed within the time limit). Rows
-    without moving traffic also get ``oracle`` (:func:`companion.sim.eval.oracle.arena_oracle`:
-    whether a clear path exists at all, and its length); mixed rows get None (the oracle knows
-    static fields only)."""
+    (true separation never below RS and the mission completed within the time limit), and the
+    arena gets ``oracle`` (:func:`companion.sim.eval.oracle.arena_oracle`: whether a clear path
+    exists at all, and its length; for the mixed rows one that also keeps RS from the moving
+    traffic, whose straight-line future the oracle knows)."""
     from companion.sim.eval.arena import arena_scenario, companion_config
     from companion.sim.eval.oracle import arena_oracle
 
@@ -188,10 +188,19 @@ def run_arena(arena: Any, n_static: int, n_moving: int, index: int, *, seed: int
         o = fly(sc, acfg, s)
         o["success"] = (not o["los"]) and o["completed"]
         runs[s] = o
-    oracle = None
-    if n_moving == 0:
-        obstacles = np.array([[t.position.north_m, t.position.east_m, t.position.alt_m] for t in sc.traffic],
-                             dtype=float).reshape(-1, 3)
+
+    def rows(values: list[tuple[float, float, float]]) -> np.ndarray:
+        return np.array(values, dtype=float).reshape(-1, 3)
+
+    still = [t for t in sc.traffic if t.stationary]
+    moving = [t for t in sc.traffic if not t.stationary]
+    obstacles = rows([(t.position.north_m, t.position.east_m, t.position.alt_m) for t in still])
+    if moving:
+        oracle = arena_oracle(arena, obstacles,
+                              movers_pos=rows([(t.position.north_m, t.position.east_m, t.position.alt_m) for t in moving]),
+                              movers_vel=rows([(t.velocity.north_mps, t.velocity.east_mps, t.velocity.up_mps)
+                                               for t in moving]))
+    else:
         oracle = arena_oracle(arena, obstacles)
     return {"row": [n_static, n_moving], "index": index, "runs": runs, "oracle": oracle}
 
