@@ -245,3 +245,16 @@ def test_a_mixed_table1_arena_gets_a_timed_oracle_whose_path_is_clear() -> None:
     o = arena_oracle(arena, obs, movers_pos=m0, movers_vel=vm)
     assert o["feasible"] and o["movers"] == 4 and not o["exhausted"] and o["weight"] == 1.2
     assert 5000.0 <= o["path_length_m"] <= 6000.0 and 250.0 <= o["time_s"] <= arena.time_limit_factor * 250.0
+
+
+def test_the_turn_limit_leaves_a_stationary_arena_feasible_at_about_the_same_length(tmp_path) -> None:
+    from bench.oracle_turns import compare_arena, main, markdown, summarise
+
+    rec = compare_arena(load_arena(), 20, 4)
+    assert rec["static_feasible"] and rec["turned_feasible"] and not rec["turned_exhausted"]
+    assert 0.99 <= rec["turned_path_m"] / rec["static_path_m"] <= 1.03
+    rows = summarise([rec, {**rec, "index": 5, "turned_feasible": False, "turned_path_m": None}])
+    assert rows[0]["arenas"] == 2 and rows[0]["static_feasible"] == 2 and rows[0]["turned_feasible"] == 1
+    assert "| 20 | 2 | 2 | 1 | 0 |" in markdown(rows, "cmd", 1.0)
+    with pytest.raises(SystemExit):
+        main(["--rows", "ten", "--out", str(tmp_path)])

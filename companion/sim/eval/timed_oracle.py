@@ -33,7 +33,9 @@ Method (a safe-interval search, "SIPP", over the static oracle's 3-D lattice,
   earliest arrival per bin, and (node, safe interval) loitering, where the earliest start of a
   loiter dominates every later one in the same interval. A* on arrival time, with the
   straight-line time to the goal at ``speed_mps`` times ``weight`` as the heuristic, stops at
-  the goal. ``weight = 1`` is plain A*; ``weight > 1`` (weighted A*) returns an arrival within
+  the goal; a state from which even the straight line cannot reach the goal by ``t_max_s`` is
+  dropped (exact, and what makes a proof of infeasibility cheap). Without movers time matters
+  only for the deadline, so the states drop the time bin: (node, heading), exactly. ``weight = 1`` is plain A*; ``weight > 1`` (weighted A*) returns an arrival within
   ``weight`` times the best in this state space and is far faster in dense fields: on the
   100 + 20 arenas 1.2 cut the search from over 400,000 expansions to 2,000-160,000 and changed
   the shortened length by under 0.1 % where both finished.
@@ -204,6 +206,10 @@ def _safe_intervals(p: NDArray[np.float64], m0: NDArray[np.float64], vm: NDArray
     return [iv for iv in out if iv[1] > iv[0]]
 
 
+def _bin(t_s: float, bin_s: float) -> int:
+    return 0 if math.isinf(bin_s) else int(t_s // bin_s)
+
+
 def _infeasible(expanded: int, exhausted: bool, cell_m: float, layer_m: float) -> TimedOracleResult:
     return TimedOracleResult(feasible=False, path_length_m=None, time_s=None, loiter_s=0.0, waypoints=np.zeros((0, 3)),
                              times_s=np.zeros((0, 2)), expanded=expanded, exhausted=exhausted, cell_m=cell_m,
@@ -277,7 +283,9 @@ def timed_oracle(
     dur = np.array([length for *_, length in lat.moves]) / v
     moves = [(di, dj, dk, length / v) for di, dj, dk, length in lat.moves]
     d_max = float(dur.max())
-    bin_s = cell_m / v
+    # without movers nothing depends on time but the deadline, so the earliest arrival at a
+    # (node, heading) dominates every later one: one bin (exact, and 10-50x fewer states)
+    bin_s = cell_m / v if len(m0) else math.inf
     orbit_s = 2.0 * math.pi * turn_radius_m / v
     # headings: the 8 horizontal directions in angular order; a move may turn at most one step
     # (45 degrees) from the last one, except out of a loiter (and at a leg's start: the course
@@ -313,13 +321,17 @@ def timed_oracle(
         k = bisect.bisect_right(iv, (t, math.inf)) - 1
         return k if k >= 0 and iv[k][0] <= t <= iv[k][1] else -1
 
+    def to_goal_s(i: int, j: int, k: int) -> float:
+        """A lower bound on the flight time from node (i, j, k) to the goal (s)."""
+        return math.sqrt((north[i] - gpos[0]) ** 2 + (east[j] - gpos[1]) ** 2 + (alt[k] - gpos[2]) ** 2) / v
+
     def h(i: int, j: int, k: int) -> float:
-        return weight * math.sqrt((north[i] - gpos[0]) ** 2 + (east[j] - gpos[1]) ** 2 + (alt[k] - gpos[2]) ** 2) / v
+        return weight * to_goal_s(i, j, k)
 
     # States: (i, j, k, heading, time bin) flying through, and (i, j, k, -2, interval) loitering
     # (the earliest start of a loiter in a safe interval dominates: after an orbit any heading
     # and any later departure within the interval are possible).
-    key0 = (*src, h0, int(t0_s // bin_s))
+    key0 = (*src, h0, _bin(t0_s, bin_s))
     best: dict[tuple, float] = {key0: t0_s}
     parent: dict[tuple, tuple[tuple, float]] = {}
     heap = [(t0_s + h(*src), t0_s, 0, key0)]
@@ -360,9 +372,9 @@ def timed_oracle(
             if not (0 <= an < ni and 0 <= bn < nj and 0 <= cn < nk) or not free_l[an][bn][cn]:
                 continue
             tb = dep + d
-            if tb > t_max_s:
+            if tb + to_goal_s(an, bn, cn) > t_max_s:  # cannot make the deadline from there
                 continue
-            nxt = (an, bn, cn, dir_of[m], int(tb // bin_s))
+            nxt = (an, bn, cn, dir_of[m], _bin(tb, bin_s))
             if tb < best.get(nxt, math.inf):
                 best[nxt] = tb
                 parent[nxt] = (key, dep)
@@ -387,7 +399,7 @@ def timed_oracle(
         kl = loiter_interval(node, t)
         if kl >= 0 and t + orbit_s <= safe(node)[kl][1]:
             lkey = (*node, -2, kl)
-            if t + orbit_s < best.get(lkey, math.inf):
+            if t + orbit_s + to_goal_s(*node) <= t_max_s and t + orbit_s < best.get(lkey, math.inf):
                 best[lkey] = t + orbit_s
                 parent[lkey] = (key, t)
                 tie += 1
