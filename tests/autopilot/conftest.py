@@ -62,11 +62,11 @@ class FlightPool:
         self.started = False
 
     def _run(self, key):
-        from tests.autopilot.flight import fly
+        from tests.autopilot.flight import fly_retrying
 
         vehicle, geometry, companion = key
         wd = self.base / f"{vehicle}-{geometry}-{'companion' if companion else 'baseline'}"
-        res = fly(vehicle, geometry, companion=companion, workdir=wd)
+        res = fly_retrying(vehicle, geometry, companion=companion, workdir=wd)
         line = json.dumps(res.as_row())
         with self.lock:
             for path in filter(None, (self.results_path, os.environ.get("AUTOPILOT_RESULTS"))):

@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -207,6 +208,28 @@ def _read_events(path: Path) -> list[dict]:
     return out
 
 
+NO_ENCOUNTER = "no encounter was flown"
+
+
+def fly_retrying(vehicle: str, geometry: str, *, companion: bool, workdir: Path,
+                 fly_fn: Callable[..., FlightResult] | None = None) -> FlightResult:
+    """:func:`fly`, and once more in a fresh ``workdir`` when the first attempt failed before
+    any encounter was flown (the SITL's own trouble, nothing the companion is judged on: PX4's
+    SIH once lost its simulated baro, compass and battery during the climb with two flights
+    sharing 2 cores). The retried flight says so in its notes; any other failure, or a second
+    one, is raised."""
+    fly_fn = fly_fn or fly
+    try:
+        return fly_fn(vehicle, geometry, companion=companion, workdir=workdir)
+    except FlightError as exc:
+        if NO_ENCOUNTER not in str(exc):
+            raise
+        first = str(exc).splitlines()[0]
+    res = fly_fn(vehicle, geometry, companion=companion, workdir=workdir.with_name(workdir.name + "-retry"))
+    res.notes.append(f"flown a second time: the first attempt failed before the encounter ({first})")
+    return res
+
+
 def fly(vehicle: str, geometry: str, *, companion: bool, workdir: Path) -> FlightResult:
     v = VEHICLES[vehicle]
     workdir.mkdir(parents=True, exist_ok=True)
@@ -313,7 +336,7 @@ def fly(vehicle: str, geometry: str, *, companion: bool, workdir: Path) -> Fligh
             if intruders and gcs.t_s > conflict_t + 10.0 and _completed(gcs, v, res.operator_mission, conflict_t):
                 break
             time.sleep(0.02)
-        need(intruders, "the vehicle never settled on the long leg (no encounter was flown)")
+        need(intruders, f"the vehicle never settled on the long leg ({NO_ENCOUNTER})")
         res.completed = _completed(gcs, v, res.operator_mission, conflict_t)
         if not res.completed:
             res.notes.append(f"last waypoint not reached by sim t {gcs.t_s:.0f} s (conflict at {conflict_t:.0f} s)")
