@@ -35,10 +35,11 @@ Method (a safe-interval search, "SIPP", over the static oracle's 3-D lattice,
   straight-line time to the goal at ``speed_mps`` times ``weight`` as the heuristic, stops at
   the goal; a state from which even the straight line cannot reach the goal by ``t_max_s`` is
   dropped (exact, and what makes a proof of infeasibility cheap). Without movers time matters
-  only for the deadline, so the states drop the time bin: (node, heading), exactly. ``weight = 1`` is plain A*; ``weight > 1`` (weighted A*) returns an arrival within
-  ``weight`` times the best in this state space and is far faster in dense fields: on the
-  100 + 20 arenas 1.2 cut the search from over 400,000 expansions to 2,000-160,000 and changed
-  the shortened length by under 0.1 % where both finished.
+  only for the deadline, so the states drop the time bin: (node, heading), exactly.
+  ``weight = 1`` is plain A*; ``weight > 1`` (weighted A*) returns an arrival within ``weight``
+  times the best in this state space and is far faster in dense fields: on the 100 + 20 arenas
+  1.2 cut the search from over 400,000 expansions (two of three arenas tried) to
+  2,000-160,000, and on the one arena both finished the shortened length differed by 0.05 %.
 * **Shortening** (greedy line of sight, like the static oracle's) keeps every kept point's times:
   a shortcut from ``i`` to ``j`` is flown at the speed that arrives at ``j`` when the lattice
   path did (never below ``min_speed_mps``), and kept only when it is exactly clear of the
