@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -23,38 +22,21 @@ import numpy as np
 from bench.evalpool import pmap
 from companion.sim.eval.arena import DEFAULT_ARENA, ArenaSpec, arena_scenario, load_arena
 from companion.sim.eval.oracle import arena_oracle
-from companion.sim.eval.timed_oracle import timed_oracle
 
 DEFAULT_ROWS = (10, 20, 30, 40, 60, 70, 100, 150, 200, 300)
 
 
-def turn_radius_m(arena: ArenaSpec) -> float:
-    """The airframe's radius at cruise and its bank limit (m)."""
-    bank = math.radians(float(arena.vehicle.get("max_bank_deg", 35.0)))
-    return arena.cruise_speed_mps ** 2 / (9.80665 * math.tan(bank))
-
-
 def compare_arena(arena: ArenaSpec, n_static: int, index: int, seed: int = 1) -> dict[str, Any]:
-    """Both oracles on stationary arena ``index`` of row ``n_static`` (a single-leg route is
-    assumed for the turn-limited one: the arena's first to last point, as ``config/arena.yaml``)."""
+    """Both oracles on stationary arena ``index`` of row ``n_static``."""
     sc = arena_scenario(arena, n_static, 0, index, seed)
     obs = np.array([[t.position.north_m, t.position.east_m, t.position.alt_m] for t in sc.traffic],
                    dtype=float).reshape(-1, 3)
     static = arena_oracle(arena, obs)
-    first, last = arena.route[0], arena.route[-1]
-    cruise = arena.cruise_speed_mps
-    turned = timed_oracle(obs, np.zeros((0, 3)), np.zeros((0, 3)), [first.north_m, first.east_m, first.alt_m],
-                          [last.north_m, last.east_m, last.alt_m], rs_m=arena.safety_radius_m,
-                          min_alt_m=arena.min_alt_m, max_alt_m=arena.max_alt_m,
-                          climb_gradient=float(arena.vehicle.get("max_climb_mps", 5.0)) / cruise,
-                          descent_gradient=float(arena.vehicle.get("max_descent_mps", 4.0)) / cruise,
-                          speed_mps=cruise, min_speed_mps=float(arena.vehicle.get("min_speed_mps", 14.0)),
-                          turn_radius_m=turn_radius_m(arena), t_max_s=arena.time_limit_factor * arena.nominal_time_s)
+    turned = arena_oracle(arena, obs, turn_limited=True, weight=1.0)
     return {"row": n_static, "index": index, "static_feasible": bool(static["feasible"]),
-            "static_path_m": static["path_length_m"], "turned_feasible": turned.feasible,
-            "turned_exhausted": turned.exhausted,
-            "turned_path_m": None if turned.path_length_m is None else round(turned.path_length_m, 1),
-            "turned_expanded": turned.expanded}
+            "static_path_m": static["path_length_m"], "turned_feasible": bool(turned["feasible"]),
+            "turned_exhausted": bool(turned["exhausted"]), "turned_path_m": turned["path_length_m"],
+            "turned_expanded": turned["expanded"]}
 
 
 def summarise(records: list[dict[str, Any]]) -> list[dict[str, Any]]:

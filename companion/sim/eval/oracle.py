@@ -310,7 +310,8 @@ def _shortcut(path: NDArray[np.float64], obs: NDArray[np.float64], rs_m: float, 
 
 def arena_oracle(arena: "ArenaSpec", obstacles: ArrayLike, *, movers_pos: ArrayLike | None = None,
                  movers_vel: ArrayLike | None = None, cell_m: float = 50.0, layer_m: float = 10.0,
-                 max_expansions: int | None = None, weight: float = ARENA_WEIGHT) -> dict[str, object]:
+                 max_expansions: int | None = None, weight: float = ARENA_WEIGHT,
+                 turn_limited: bool = False) -> dict[str, object]:
     """The oracle for a Table 1 arena (``companion.sim.eval.arena.ArenaSpec``) whose stationary
     obstacle centres are ``obstacles`` (``(n, 3)`` north, east, altitude, metres) and, for the
     mixed rows, whose movers start at ``movers_pos`` (``(m, 3)``, at time 0) and fly straight at
@@ -323,7 +324,8 @@ def arena_oracle(arena: "ArenaSpec", obstacles: ArrayLike, *, movers_pos: ArrayL
     its airframe. A JSON-able dict: ``feasible`` (every leg), ``path_length_m`` (their sum, None
     if infeasible), ``legs``, ``expanded`` (search nodes, all legs), ``cell_m``, ``layer_m``, and
     with movers ``time_s`` (arrival), ``loiter_s``, ``exhausted`` (a leg's search hit its
-    budget), ``movers`` and ``weight``. A route point closer than RS to an obstacle makes the arena infeasible (the mission
+    budget), ``movers`` and ``weight``. ``turn_limited``: use the timed search (and its turn
+    limit) without movers as well. A route point closer than RS to an obstacle makes the arena infeasible (the mission
     must fly through it)."""
     from companion.sim.eval.timed_oracle import DEFAULT_MAX_EXPANSIONS, timed_oracle
 
@@ -332,7 +334,7 @@ def arena_oracle(arena: "ArenaSpec", obstacles: ArrayLike, *, movers_pos: ArrayL
     descent = float(arena.vehicle.get("max_descent_mps", 4.0)) / cruise
     m0 = np.zeros((0, 3)) if movers_pos is None else np.asarray(movers_pos, np.float64).reshape(-1, 3)
     vm = np.zeros((0, 3)) if movers_vel is None else np.asarray(movers_vel, np.float64).reshape(-1, 3)
-    timed = len(m0) > 0
+    timed = len(m0) > 0 or turn_limited  # turn_limited: the timed search without movers too
     bank = math.radians(float(arena.vehicle.get("max_bank_deg", 35.0)))
     turn_r = cruise * cruise / (9.80665 * math.tan(bank))
     t_max = arena.time_limit_factor * arena.nominal_time_s
