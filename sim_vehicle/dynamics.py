@@ -140,8 +140,10 @@ def _clamp(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-def step(state: VehicleState, command: ControlCommand, params: VehicleParams, dt_s: float) -> VehicleState:
-    """Advance ``state`` by ``dt_s`` seconds under ``command`` (pure)."""
+def _advance(state: VehicleState, command: ControlCommand, params: VehicleParams,
+             dt_s: float) -> tuple[float, float, float, float, float, float, float, float]:
+    """One step's new speed, bank, turn rate, heading and climb, and its north, east and up
+    increments (metres): :func:`step` and :func:`steady_increments` share it."""
     speed_target = _clamp(command.speed_mps, params.min_speed_mps, params.max_speed_mps)
     speed = _approach(state.speed_mps, speed_target, params.max_accel_mps2 * dt_s)
     v_mid = 0.5 * (state.speed_mps + speed)
@@ -163,16 +165,35 @@ def step(state: VehicleState, command: ControlCommand, params: VehicleParams, dt
 
     climb_target = _clamp(command.climb_mps, -params.max_descent_mps, params.max_climb_mps)
     climb = _approach(state.climb_mps, climb_target, params.max_vert_accel_mps2 * dt_s)
+    return (speed, bank, rate, heading, climb, v_mid * math.cos(heading_mid) * dt_s,
+            v_mid * math.sin(heading_mid) * dt_s, 0.5 * (state.climb_mps + climb) * dt_s)
 
+
+def step(state: VehicleState, command: ControlCommand, params: VehicleParams, dt_s: float) -> VehicleState:
+    """Advance ``state`` by ``dt_s`` seconds under ``command`` (pure)."""
+    speed, bank, rate, heading, climb, d_north, d_east, d_up = _advance(state, command, params, dt_s)
     # Every field is set, so the constructor directly (dataclasses.replace costs a field walk).
     return VehicleState(
         t_s=state.t_s + dt_s,
-        north_m=state.north_m + v_mid * math.cos(heading_mid) * dt_s,
-        east_m=state.east_m + v_mid * math.sin(heading_mid) * dt_s,
-        alt_m=state.alt_m + 0.5 * (state.climb_mps + climb) * dt_s,
+        north_m=state.north_m + d_north,
+        east_m=state.east_m + d_east,
+        alt_m=state.alt_m + d_up,
         heading_rad=heading,
         speed_mps=speed,
         bank_rad=bank,
         climb_mps=climb,
         turn_rate_rad_s=rate,
     )
+
+
+def steady_increments(state: VehicleState, command: ControlCommand, params: VehicleParams,
+                      dt_s: float) -> tuple[float, float] | None:
+    """The north and east increments (metres) :func:`step` adds under ``command`` when that step
+    changes nothing but the horizontal position (speed, bank, turn rate, heading, climb and
+    altitude come out bit-identical), else None. Under the same command every later step then
+    adds the same increments."""
+    speed, bank, rate, heading, climb, d_north, d_east, d_up = _advance(state, command, params, dt_s)
+    if (speed == state.speed_mps and bank == state.bank_rad and rate == state.turn_rate_rad_s
+            and heading == state.heading_rad and climb == state.climb_mps and state.alt_m + d_up == state.alt_m):
+        return d_north, d_east
+    return None

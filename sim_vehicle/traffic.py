@@ -136,6 +136,18 @@ class TrafficModel:
             return self.all_present
         return (self._appear <= t_s) & (t_s < self._disappear)
 
+    @property
+    def piecewise(self) -> bool:
+        """Whether any target manoeuvres (its motion is piecewise, not one straight line)."""
+        return bool(self._pieces)
+
+    def present_over(self, times_s: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """``(K, n)``: :meth:`present` at each of the ``(K,)`` times."""
+        t = np.asarray(times_s, dtype=np.float64)
+        if self._always_present and bool(np.all(t >= 0.0)):
+            return np.ones((len(t), len(self.specs)), dtype=bool)
+        return (self._appear[None, :] <= t[:, None]) & (t[:, None] < self._disappear[None, :])
+
     def positions_all(self, t_s: float) -> NDArray[np.float64]:
         """``(n, 3)`` NED positions of every target at ``t_s`` (absent ones extrapolated)."""
         pos = self._p0 + self._v * (t_s - self._appear)[:, None]

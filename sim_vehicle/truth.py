@@ -110,31 +110,100 @@ class TruthRecorder:
             if self._buffered == self._block:
                 self._reduce()
         if self.keep_rows and t >= self._next_log_t - 1e-9:
-            self._next_log_t += LOG_PERIOD_S
-            if self._next_log_t <= t:  # a caller skipped ahead: resynchronise
-                self._next_log_t = t + LOG_PERIOD_S
-            self.rows.append(
-                {
-                    "t_s": round(t, 3),
-                    "own": {
-                        "north_m": round(state.north_m, 3),
-                        "east_m": round(state.east_m, 3),
-                        "alt_m": round(state.alt_m, 3),
-                        "speed_mps": round(state.speed_mps, 3),
-                        "heading_deg": round(math.degrees(state.heading_rad) % 360.0, 3),
-                    },
-                    "traffic": [
-                        {
-                            "id": int(ids[j]),
-                            "north_m": round(float(pos_ned[j, 0]), 3),
-                            "east_m": round(float(pos_ned[j, 1]), 3),
-                            "alt_m": round(float(-pos_ned[j, 2]), 3),
-                        }
-                        for j in range(len(ids))
-                    ],
-                    "mission_seq": int(mission_seq),
-                }
-            )
+            self._append_row(t, state.north_m, state.east_m, state.alt_m, state.speed_mps, state.heading_rad,
+                             mission_seq, ids, pos_ned)
+
+    def record_steps(
+        self,
+        t_s: NDArray[np.float64],
+        north_m: NDArray[np.float64],
+        east_m: NDArray[np.float64],
+        alt_m: float,
+        speed_mps: float,
+        heading_rad: float,
+        mission_seq: int,
+        ids: NDArray[np.int64],
+        pos_ned: NDArray[np.float64],
+        present: NDArray[np.bool_],
+        index: NDArray[np.intp] | None = None,
+    ) -> None:
+        """:meth:`record` for ``(k,)`` consecutive steps at once, flown at one altitude, speed and
+        heading: the vehicle at ``north_m``/``east_m`` ``(k,)`` at the times ``t_s`` ``(k,)``, every
+        target's true position ``pos_ned`` ``(k, n, 3)`` (all targets, in spec order: ``ids``
+        ``(n,)``) and which exist at each step, ``present`` ``(k, n)``. The same minima, path
+        length and rows as ``k`` calls of :meth:`record` (the steps go into the same buffer, in
+        order)."""
+        k = len(t_s)
+        if k == 0:
+            return
+        idx = self._index_of(ids) if index is None else index
+        # the path, a step at a time (math.dist's rounding, in the same order)
+        last = self._last_pos
+        path = self._path_m
+        for j in range(k):
+            here = (float(north_m[j]), float(east_m[j]), alt_m)
+            if last is not None:
+                path += math.dist(last, here)
+            last = here
+        self._path_m = path
+        self._last_pos = last
+        self.t_s = float(t_s[-1])
+        if len(idx):
+            rows = np.flatnonzero(present.any(axis=1))  # steps with a target: record skips the others
+            j = 0
+            while j < len(rows):
+                b = self._buffered
+                m = min(self._block - b, len(rows) - j)
+                r = rows[j:j + m]
+                self._buf_own[b:b + m, 0] = north_m[r]
+                self._buf_own[b:b + m, 1] = east_m[r]
+                self._buf_own[b:b + m, 2] = -alt_m
+                self._buf_t[b:b + m] = t_s[r]
+                here_present = np.zeros((m, len(self._ids)), dtype=bool)
+                here_present[:, idx] = present[r]
+                self._buf_present[b:b + m] = here_present
+                buf = self._buf_pos[b:b + m]
+                buf[:, idx] = np.where(present[r][:, :, None], pos_ned[r], buf[:, idx])
+                self._buffered = b + m
+                j += m
+                if self._buffered == self._block:
+                    self._reduce()
+        if self.keep_rows:
+            for j in range(k):
+                t = float(t_s[j])
+                if t >= self._next_log_t - 1e-9:
+                    here = present[j]
+                    self._append_row(t, float(north_m[j]), float(east_m[j]), alt_m, speed_mps, heading_rad,
+                                     mission_seq, ids[here], pos_ned[j][here])
+
+    def _append_row(self, t: float, north_m: float, east_m: float, alt_m: float, speed_mps: float,
+                    heading_rad: float, mission_seq: int, ids: NDArray[np.int64], pos_ned: NDArray[np.float64]) -> None:
+        """One truth log row (the caller has checked that one is due at ``t``)."""
+        self._next_log_t += LOG_PERIOD_S
+        if self._next_log_t <= t:  # a caller skipped ahead: resynchronise
+            self._next_log_t = t + LOG_PERIOD_S
+        self.rows.append(
+            {
+                "t_s": round(t, 3),
+                "own": {
+                    "north_m": round(north_m, 3),
+                    "east_m": round(east_m, 3),
+                    "alt_m": round(alt_m, 3),
+                    "speed_mps": round(speed_mps, 3),
+                    "heading_deg": round(math.degrees(heading_rad) % 360.0, 3),
+                },
+                "traffic": [
+                    {
+                        "id": int(ids[j]),
+                        "north_m": round(float(pos_ned[j, 0]), 3),
+                        "east_m": round(float(pos_ned[j, 1]), 3),
+                        "alt_m": round(float(-pos_ned[j, 2]), 3),
+                    }
+                    for j in range(len(ids))
+                ],
+                "mission_seq": int(mission_seq),
+            }
+        )
 
     def _reduce(self) -> None:
         """Fold the buffered steps into the per-target minima, exactly as one step at a time

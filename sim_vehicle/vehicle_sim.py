@@ -91,7 +91,8 @@ class VehicleSim:
     """Pure simulated vehicle; see the module doc. ``flavour`` is ``ardupilot`` or ``px4``."""
 
     def __init__(self, scenario: Scenario, flavour: Flavour = "ardupilot", *, keep_truth_rows: bool = True,
-                 truth_vertical_gates_m: tuple[float, ...] = (), start_mode: str = "AUTO") -> None:
+                 truth_vertical_gates_m: tuple[float, ...] = (), start_mode: str = "AUTO",
+                 fast_forward: bool = True) -> None:
         if start_mode not in MODES:
             raise ValueError(f"start_mode must be one of {MODES}, got {start_mode!r}")
         self.scenario = scenario
@@ -123,6 +124,10 @@ class VehicleSim:
         self._events: list[SimEvent] = []
         self._reports_t_s = -0.01  # reports due in (t_prev, t]; the first batch includes t = 0
         self._acc_s = 0.0
+        # Steady flight is advanced in batches (:meth:`_steady_steps`, the same numbers); False
+        # integrates every step one at a time (the reference the tests compare against).
+        self.fast_forward = fast_forward
+        self.steady_steps = 0  # integration steps advanced in batches so far
         self._progress_memo: tuple[VehicleState, guidance.Leg, guidance.LegProgress] | None = None
         self._nav: _Nav = self._loiter_here(None)
         if self.mode == "AUTO":
@@ -140,9 +145,87 @@ class VehicleSim:
         if dt_s < 0:
             raise ValueError(f"dt_s must be >= 0, got {dt_s}")
         self._acc_s += dt_s
+        n = 0
         while self._acc_s >= DT_S - 1e-9:
             self._acc_s -= DT_S
+            n += 1
+        done = self._steady_steps(n) if n >= 2 and self.fast_forward else 0
+        for _ in range(n - done):
             self._substep()
+
+    def _steady_steps(self, n: int) -> int:
+        """Advance ``n`` integration steps at once when they are steady flight, else none; returns
+        how many were advanced (``n`` or 0).
+
+        Steady: a fixed wing on a leg whose one step changes nothing but its position (heading,
+        speed, bank, climb, turn rate and altitude come out bit-identical) and whose cross-track
+        error is the same at every one of the ``n`` positions, none of which reaches the leg's
+        end. Then guidance gives the same command at every step, each step adds the same
+        increments, and the positions are running sums of them: the same additions in the same
+        order as :meth:`_substep` makes, so the same numbers (``tests/sim_vehicle/test_steady_steps.py``
+        compares every field of the summaries both ways). Truth is recorded for every step, in one
+        batch. In practice: a straight leg along a grid axis (the encounter sets' due-north leg,
+        a cross-track of exactly zero); any other leg rounds its cross-track differently from step
+        to step and is integrated one step at a time as before."""
+        nav = self._nav
+        if nav.kind != "leg" or nav.leg is None or self.params.multirotor or self.transfer_open:
+            return 0
+        leg = nav.leg
+        s = self.state
+        if leg.length_m < 1e-6:
+            return 0
+        incs = dynamics.steady_increments(s, self._command(), self.params, DT_S)
+        if incs is None:
+            return 0
+        d_n, d_e = incs
+        # The positions after each step: running sums of one step's increments (add.accumulate
+        # adds left to right, as the step-by-step integration does).
+        inc = np.empty(n + 1)
+        inc[0] = s.north_m
+        inc[1:] = d_n
+        north = np.add.accumulate(inc)[1:]
+        inc[0] = s.east_m
+        inc[1:] = d_e
+        east = np.add.accumulate(inc)[1:]
+        inc[0] = s.t_s
+        inc[1:] = DT_S
+        t = np.add.accumulate(inc)[1:]
+        length = leg.length_m
+        un = (leg.to_north_m - leg.from_north_m) / length
+        ue = (leg.to_east_m - leg.from_east_m) / length
+        pn = north - leg.from_north_m
+        pe = east - leg.from_east_m
+        p0 = guidance.leg_progress(s, leg)
+        cross = -ue * pn + un * pe
+        if not bool(np.all(cross == p0.cross_track_m)):
+            return 0
+        # No step may reach the leg's end (sequencing is per step): a metre's allowance for the
+        # difference between numpy's and math's hypot.
+        to_go = np.hypot(leg.to_north_m - north, leg.to_east_m - east)
+        along = un * pn + ue * pe
+        if bool(np.any(to_go <= nav.acceptance_radius_m + 1.0)) or bool(np.any(along >= length - 1.0)):
+            return 0
+        self._record_truth_steps(t, north, east, s)
+        self.state = VehicleState(
+            t_s=float(t[-1]), north_m=float(north[-1]), east_m=float(east[-1]), alt_m=s.alt_m,
+            heading_rad=s.heading_rad, speed_mps=s.speed_mps, bank_rad=s.bank_rad, climb_mps=s.climb_mps,
+            turn_rate_rad_s=s.turn_rate_rad_s,
+        )
+        self._progress_memo = None
+        self.steady_steps += n
+        return n
+
+    def _record_truth_steps(self, t: np.ndarray, north: np.ndarray, east: np.ndarray, s: VehicleState) -> None:
+        """:meth:`_record_truth` for each of the ``(k,)`` steady steps at once (altitude, speed and
+        heading those of ``s``)."""
+        tr = self.traffic
+        if tr.piecewise:
+            pos = np.stack([tr.positions_all(float(x)) for x in t])
+        else:
+            pos = tr.positions_over(t)
+        present = tr.present_over(t)
+        self.truth.record_steps(t, north, east, s.alt_m, s.speed_mps, s.heading_rad, self.store.current_seq,
+                                tr.ids, pos, present, index=self._truth_index)
 
     def _substep(self) -> None:
         if self.transfer_open and self.mode == "AUTO" and not self.completed and self._nav.seq is not None \

@@ -102,6 +102,7 @@ class AvoidanceCore:
             sphere=sc.volume == "sphere")
         self.operator_items: list[MissionItem] | None = None
         self._operator_wps: list[tuple[int, Waypoint]] | None = None
+        self._first_wp: tuple[tuple[int, GeoOrigin], Waypoint | None] | None = None
         self.active: SplicedMission | None = None
         self.wanted: MissionChange | None = None  # handed out, not yet applied
         # per track: the last reported level and when it was last a threat
@@ -117,6 +118,7 @@ class AvoidanceCore:
         A new operator plan ends any avoidance bookkeeping: the planner re-plans on it."""
         self.operator_items = list(items)
         self._operator_wps = None  # its waypoints, converted once (_operator_waypoints)
+        self._first_wp = None  # one item's waypoint, converted once (_item_waypoint)
         self.active = avoidance_active
         self.wanted = None
         if avoidance_active is None:
@@ -150,7 +152,7 @@ class AvoidanceCore:
             return op_cur
         # the vehicle at the current item first (one conversion): the whole mission is converted
         # only in the rare cycle where that holds, not in every cycle
-        first = item_to_waypoint(item, self.home)
+        first = self._item_waypoint(op_cur)
         r = self.cfg.vehicle.acceptance_radius_m
         if first is None or math.hypot(first.north_m - own.north_m, first.east_m - own.east_m) > r \
                 or abs(first.alt_m - own.alt_m) > r:
@@ -159,6 +161,15 @@ class AvoidanceCore:
         if len(wps) < 2 or wps[0][0] != op_cur:
             return op_cur
         return wps[1][0]
+
+    def _item_waypoint(self, seq: int) -> Waypoint | None:
+        """``item_to_waypoint`` of the operator's item ``seq``, converted once per mission and home
+        (asked for in every cycle)."""
+        key = (seq, self.home)
+        if self._first_wp is None or self._first_wp[0] != key:
+            assert self.operator_items is not None
+            self._first_wp = (key, item_to_waypoint(self.operator_items[seq], self.home))
+        return self._first_wp[1]
 
     def _operator_waypoints(self) -> list[tuple[int, Waypoint]]:
         """``mission_waypoints`` of the operator's mission, converted from lat/lon once per mission

@@ -430,8 +430,9 @@ class OptimalPlanner:
         # own avoidance turn would otherwise re-classify it (after turning right away from a
         # head-on, the intruder converges from our left)
         self.encounters: dict[int, Encounter] = {}
+        self._frame: tuple[RouteContext, RouteFrame] | None = None  # the last route's frame (_frame_of)
         self.counters = {"plans": 0, "replans": 0, "side_reversals": 0, "best_effort_kept": 0, "gap_searches": 0,
-                         "escapes": 0, "climb_searches": 0, "bound_clear": 0}
+                         "escapes": 0, "climb_searches": 0, "bound_clear": 0, "segment_clear": 0}
         self.last_candidates = 0  # how many candidates the last search checked (for benchmarks)
         self._v_force = self.limits.cruise_speed_mps  # speed the vehicle holds (m/s)
         self._plan_base_speed = self.limits.cruise_speed_mps  # speed in force when the plan was made
@@ -886,7 +887,11 @@ class OptimalPlanner:
     def _check(self, own: OwnState, paths: list, ta: TrackArrays):  # noqa: ANN202
         """Check ``paths`` over the encounter horizon; separation statistics within ``H``."""
         segs = segments_for(own, paths, self.limits, self.encounter_horizon_s)
-        return segs, self._clearance(
+        return segs, self._check_segments(segs, ta)
+
+    def _check_segments(self, segs: Segments, ta: TrackArrays):  # noqa: ANN202
+        """:meth:`_check` of the trajectories ``segs`` already built."""
+        return self._clearance(
             segs, ta, ta.inflate + self.cfg.planner.margin_m,
             extra_m=self.commit_extra_m, extra_growth_mps=self._commit_growth(ta), margin_horizon_s=self.horizon_s,
         )
@@ -1072,7 +1077,7 @@ class OptimalPlanner:
                 keep_mask |= crewed & prefilter(own, tracks, self.crewed_volume.bounding_radius_m + sig_reach,
                                                 self.encounter_horizon_s, reach_speed)
         ta = TrackArrays(tracks, pc.sigma_factor, keep_mask, radar_alpha=self.cfg.tracking.radar_alpha, crewed=crewed)
-        frame = RouteFrame(route)
+        frame = self._frame_of(route)
         s0, y0 = frame.project(own.pos_ned)
         h0 = own.alt_m - float(frame.alt_at(s0))
         self._expire_encounters(own, frame, ta)
@@ -1104,8 +1109,15 @@ class OptimalPlanner:
             self.counters["bound_clear"] += 1
             nominal_entry = np.full(len(ta), np.inf)
             nominal_clear = nominal_lasting = plan_clear = True
+        elif len(ta) and self._paths_segments_clear(segs := segments_for(own, paths, self.limits,
+                                                                          self.encounter_horizon_s), ta):
+            # the same proof on the trajectories themselves (the bound above assumes the ownship
+            # anywhere it could reach): built, but not checked
+            self.counters["segment_clear"] += 1
+            nominal_entry = np.full(len(ta), np.inf)
+            nominal_clear = nominal_lasting = plan_clear = True
         elif len(ta):
-            segs, clr = self._check(own, paths, ta)
+            clr = self._check_segments(segs, ta)
             nominal_entry = np.where(clr.track_entry_s[0] <= H, clr.track_entry_s[0], np.inf)
             nominal_clear = bool(clr.first_entry_s[0] > H)
             nominal_extra = float(clr.track_entry_extra_s[0].min(initial=np.inf))
@@ -1175,6 +1187,59 @@ class OptimalPlanner:
         return (self._surely_clear(own, paths[0], ta, commit, H + self.commit_guard_s)
                 and self._surely_clear(own, paths[1], ta, plain, H))
 
+    def _paths_segments_clear(self, segs: Segments, ta: TrackArrays) -> bool:
+        """:meth:`_paths_surely_clear`'s proof made on the trajectories ``segs`` (row 0 the route,
+        row 1 the plan when one is active) instead of on everywhere the ownship could reach:
+        :meth:`_segments_surely_clear` with the same volumes and horizons."""
+        pc = self.cfg.planner
+        H = self.horizon_s
+        plain = ta.inflate + pc.margin_m
+        if self.plan is None:
+            return self._segments_surely_clear(segs, 0, ta, plain, H)
+        commit = plain + self.commit_extra_m + self._commit_growth(ta) * self.encounter_horizon_s
+        return (self._segments_surely_clear(segs, 0, ta, commit, H + self.commit_guard_s)
+                and self._segments_surely_clear(segs, 1, ta, plain, H))
+
+    def _segments_surely_clear(self, segs: Segments, k: int, ta: TrackArrays, inflate_m: NDArray[np.float64],
+                               horizon_s: float) -> bool:
+        """Whether no track can enter its volume inflated by ``inflate_m`` (n,) within
+        ``horizon_s`` along trajectory ``k`` of ``segs``, proved without the clearance check.
+
+        On each segment the motion of a track relative to the trajectory is a straight line, so
+        its closest approach over the part of the segment before ``horizon_s`` is exact (one
+        projection, clamped to the segment). An entry into the volume at a time ``t <=
+        horizon_s`` would put the track within the radius of the sphere that contains that
+        volume (:meth:`_reach_m`) at ``t``; a closest approach beyond that radius plus a metre
+        for rounding on every segment rules it out. False whenever it cannot be shown (the check
+        then runs). The check examines the same segments, so what it would find is what this
+        proves absent; ``tests/planner/test_nominal_bound.py`` decides every case both ways."""
+        t0 = segs.t0_s[k]
+        dur = np.minimum(segs.dur_s[k], horizon_s - t0)  # (S,) the part before the horizon
+        live = dur > 0.0
+        if not live.any():
+            return True
+        t0, dur = t0[live], dur[live]
+        r0 = ta.pos[None, :, :] + ta.vel[None, :, :] * t0[:, None, None] - segs.pos0_ned[k][live][:, None, :]  # (S, N, 3)
+        w = ta.vel[None, :, :] - segs.vel_ned[k][live][:, None, :]
+        ww = np.einsum("snj,snj->sn", w, w)
+        rw = np.einsum("snj,snj->sn", r0, w)
+        moving = ww > 1e-12
+        tau = np.clip(np.where(moving, -rw / np.where(moving, ww, 1.0), 0.0), 0.0, dur[:, None])
+        closest = np.linalg.norm(r0 + w * tau[:, :, None], axis=-1).min(axis=0)  # (N,)
+        return bool((closest > self._reach_m(ta, inflate_m) + BOUND_ROUNDING_M).all())
+
+    def _reach_m(self, ta: TrackArrays, inflate_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(N,): the radius of a sphere containing each track's volumes inflated by ``inflate_m``
+        (a sphere's largest extent, a cylinder's corner; the main volume always, the track's
+        class's as well)."""
+        hv = self._vol_h_m[None, :] + inflate_m[:, None]
+        vv = self._vol_v_m[None, :] + inflate_m[:, None]
+        radius = np.where(self._vol_sphere[None, :], np.maximum(hv, vv), np.hypot(hv, vv))
+        reach = radius[:, 0]
+        if radius.shape[1] > 1:
+            reach = np.where(ta.volume_class > 0, np.maximum(reach, radius[:, 1:].max(axis=1)), reach)
+        return reach
+
     def _surely_clear(self, own: OwnState, path: tuple[NDArray[np.float64], NDArray[np.float64]],
                       ta: TrackArrays, inflate_m: NDArray[np.float64], horizon_s: float) -> bool:
         """Whether no track can enter its volume inflated by ``inflate_m`` (n,) within
@@ -1206,14 +1271,7 @@ class OptimalPlanner:
         f = np.linalg.norm(q[:, None, :] + w[:, None, :] * t[None, :, None], axis=-1) - S * t  # (N, T)
         lipschitz = np.linalg.norm(w, axis=-1) + S  # (N,)
         low = (0.5 * (f[:, 1:] + f[:, :-1])).min(axis=1) - 0.5 * lipschitz * dt
-        # (N, classes): the sphere around each volume of the track's class (the main one always)
-        hv = self._vol_h_m[None, :] + inflate_m[:, None]
-        vv = self._vol_v_m[None, :] + inflate_m[:, None]
-        radius = np.where(self._vol_sphere[None, :], np.maximum(hv, vv), np.hypot(hv, vv))
-        reach = radius[:, 0]
-        if radius.shape[1] > 1:
-            reach = np.where(ta.volume_class > 0, np.maximum(reach, radius[:, 1:].max(axis=1)), reach)
-        return bool((low > reach + BOUND_ROUNDING_M).all())
+        return bool((low > self._reach_m(ta, inflate_m) + BOUND_ROUNDING_M).all())
 
     def _route_alerts(self, segs: Segments, ta: TrackArrays) -> bool:
         """Whether the nominal trajectory (row 0 of ``segs``, already known to enter the volume
@@ -1267,6 +1325,13 @@ class OptimalPlanner:
         if self.plan is None:
             return None
         return replace(self.plan, waypoints=self.plan.waypoints[self.plan_next :])
+
+    def _frame_of(self, route: RouteContext) -> RouteFrame:
+        """``RouteFrame(route)``, built again only when the route changed (it is the same from
+        cycle to cycle along a leg; a frame is never modified once built)."""
+        if self._frame is None or self._frame[0] != route:
+            self._frame = (route, RouteFrame(route))
+        return self._frame[1]
 
     def reset(self) -> None:
         """Forget the active plan, the remembered sides and encounter classes (see

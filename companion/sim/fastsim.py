@@ -111,6 +111,26 @@ def _route_polyline(scenario: Any) -> np.ndarray:
     return np.array(pts, dtype=float)
 
 
+def _max_distance_to_polyline(points: list[tuple[float, float]], poly: np.ndarray) -> float:
+    """The largest :func:`_distance_to_polyline` of the ``points`` (0 without any): the same
+    arithmetic for all of them at once (the dot products written out as ``a0 b0 + a1 b1``, which
+    is what the per-point ``einsum`` computes over two columns), so the same figure."""
+    if not points:
+        return 0.0
+    p = np.asarray(points, dtype=float)  # (P, 2)
+    if len(poly) == 1:
+        return float(np.max(np.hypot(p[:, 0] - poly[0, 0], p[:, 1] - poly[0, 1])))
+    a = poly[:-1]
+    ab = poly[1:] - a
+    denom = np.maximum(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1], 1e-12)  # (M,)
+    ap0 = p[:, 0:1] - a[None, :, 0]  # (P, M)
+    ap1 = p[:, 1:2] - a[None, :, 1]
+    u = np.clip((ap0 * ab[None, :, 0] + ap1 * ab[None, :, 1]) / denom[None, :], 0.0, 1.0)
+    c0 = a[None, :, 0] + ab[None, :, 0] * u
+    c1 = a[None, :, 1] + ab[None, :, 1] * u
+    return float(np.max(np.min(np.hypot(p[:, 0:1] - c0, p[:, 1:2] - c1), axis=1)))
+
+
 def _distance_to_polyline(p: tuple[float, float], poly: np.ndarray) -> float:
     if len(poly) == 1:
         return math.hypot(p[0] - poly[0, 0], p[1] - poly[0, 1])
@@ -129,7 +149,8 @@ class _Loop:
 
     def __init__(self, scenario: Any, cfg: CompanionConfig, strategy: str | None, *, flavour: str,
                  transfer_delay_s: float, record_truth: bool, planner: Planner | None,
-                 truth_vertical_gates_m: tuple[float, ...] = (), observer: CycleObserver | None = None) -> None:
+                 truth_vertical_gates_m: tuple[float, ...] = (), observer: CycleObserver | None = None,
+                 fast_forward: bool = True) -> None:
         from sim_vehicle.vehicle_sim import VehicleSim
 
         self.scenario = scenario
@@ -137,7 +158,7 @@ class _Loop:
         self.flavour = flavour
         self.delay = transfer_delay_s
         self.sim = VehicleSim(scenario, flavour=flavour, keep_truth_rows=record_truth,
-                              truth_vertical_gates_m=truth_vertical_gates_m)
+                              truth_vertical_gates_m=truth_vertical_gates_m, fast_forward=fast_forward)
         self.core = AvoidanceCore(self.cfg, home=scenario.origin, flavour=flavour,
                                   strategy=strategy, planner=planner)
         self.strategy = self.core.strategy
@@ -149,6 +170,7 @@ class _Loop:
         self.decisions: list[tuple[float, Decision]] = []
         self.poly = _route_polyline(scenario)
         self.max_dev = 0.0
+        self.cycle_points: list[tuple[float, float]] = []  # the vehicle after each cycle's step (north, east)
         self.observer = observer
 
     # ------------------------------------------------------------------ mission state
@@ -203,10 +225,11 @@ class _Loop:
             t = t_next
             k += 1
             own = self.sim.own_state()
-            self.max_dev = max(self.max_dev, _distance_to_polyline((own.north_m, own.east_m), self.poly))
+            self.cycle_points.append((own.north_m, own.east_m))
             self.apply_pending(t)
             if not self.sim.completed or self.core.active is not None:
                 self.cycle(t)
+        self.max_dev = _max_distance_to_polyline(self.cycle_points, self.poly)
         summary = dict(self.sim.summary())
         summary["strategy"] = self.strategy
         summary["safety_radius_m"] = self.cfg.safety.radius_m
@@ -228,6 +251,7 @@ def run_scenario(
     planner: Planner | None = None,
     truth_vertical_gates_m: tuple[float, ...] = (),
     observer: CycleObserver | None = None,
+    fast_forward: bool = True,
 ) -> FastSimResult:
     """Fly ``scenario`` (a ``sim_vehicle.scenario.Scenario``) in fast time with the companion's
     core in the loop. ``strategy``: ``seed`` | ``optimal`` | ``none`` (None: the config's).
@@ -240,12 +264,15 @@ def run_scenario(
     which tells whether a cylinder such as the NMAC volume was penetrated).
     ``observer``: a :data:`CycleObserver` called after every decision cycle (it must not change
     the core; the run is the same with or without it).
+    ``fast_forward`` False integrates every 50 Hz step one at a time, steady flight included
+    (``VehicleSim``'s reference path; the run is the same either way, only slower).
     Deterministic: the same inputs give the same result."""
     if transfer_delay_s < 0 or not math.isfinite(transfer_delay_s):
         raise ValueError(f"transfer_delay_s must be a finite number >= 0, got {transfer_delay_s}")
     loop = _Loop(scenario, cfg or CompanionConfig(), strategy, flavour=flavour,
                  transfer_delay_s=transfer_delay_s, record_truth=record_truth, planner=planner,
-                 truth_vertical_gates_m=tuple(truth_vertical_gates_m), observer=observer)
+                 truth_vertical_gates_m=tuple(truth_vertical_gates_m), observer=observer,
+                 fast_forward=fast_forward)
     return loop.run()
 
 

@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from companion.cli import main as cli_main
@@ -264,3 +265,20 @@ def test_cli_config_before_subcommand(tmp_path: Path, capsys: pytest.CaptureFixt
     cfg.write_text("safety: {radius_m: 400}\n")
     assert cli_main(["--config", str(cfg), "simulate", "--scenario", str(scen), "--strategy", "none"]) == 0
     assert "vs RS 400 m" in capsys.readouterr().out
+
+
+def test_the_largest_deviation_is_the_per_point_one() -> None:
+    """The run's ``max_path_deviation_m`` is reduced once at the end over every cycle's position
+    (``_max_distance_to_polyline``): the same figure, bit for bit, as the largest of the
+    per-point distances it replaced, on routes of one point, one leg and several."""
+    from companion.sim.fastsim import _distance_to_polyline, _max_distance_to_polyline
+
+    rng = np.random.default_rng(11)
+    for n_vertices in (1, 2, 5):
+        for _ in range(20):
+            poly = rng.uniform(-3000.0, 3000.0, (n_vertices, 2))
+            if n_vertices == 5:
+                poly[2] = poly[1]  # a zero-length leg
+            pts = [tuple(p) for p in rng.uniform(-4000.0, 4000.0, (int(rng.integers(1, 50)), 2))]
+            assert _max_distance_to_polyline(pts, poly) == max(_distance_to_polyline(p, poly) for p in pts)
+    assert _max_distance_to_polyline([], np.zeros((2, 2))) == 0.0

@@ -71,7 +71,7 @@ def _random_case(rng: np.random.Generator):  # noqa: ANN202
                                            ("cylinder", _cylinder_cfg()), ("multirotor", _multirotor_cfg())])
 def test_the_bound_never_changes_a_decision(cfg_name: str, cfg: CompanionConfig) -> None:
     rng = np.random.default_rng(20261224)
-    fired = cases = 0
+    fired = on_segments = cases = 0
     for _ in range(300):
         o, route, trk = _random_case(rng)
         fast, slow = OptimalPlanner(cfg), CheckAlways(cfg)
@@ -79,9 +79,12 @@ def test_the_bound_never_changes_a_decision(cfg_name: str, cfg: CompanionConfig)
         b = slow.decide(now=0.0, own=o, tracks=trk, route=route)
         assert a == b, (cfg_name, o, trk)
         fired += fast.counters["bound_clear"]
+        on_segments += fast.counters["segment_clear"]
         cases += 1
-    # not vacuous: the bound settles a good share of these cycles, and leaves the rest to the check
+    # not vacuous: the bound settles a good share of these cycles, and leaves the rest to the check;
+    # the segment bound settles some of those it leaves
     assert 0.2 * cases < fired < 0.9 * cases, (cfg_name, fired, cases)
+    assert 0 < on_segments < cases - fired, (cfg_name, on_segments, cases - fired)
 
 
 def test_far_traffic_is_settled_by_the_bound_and_near_traffic_is_not() -> None:
@@ -92,6 +95,40 @@ def test_far_traffic_is_settled_by_the_bound_and_near_traffic_is_not() -> None:
     near = OptimalPlanner(CFG)
     d = near.decide(now=0.0, own=own(), tracks=tracks([[1000, 0, 100]], [[-20, 0, 0]]), route=north_route())
     assert near.counters["bound_clear"] == 0 and d.action == "avoid" and d.threats
+
+
+@pytest.mark.parametrize("lateral_m", [160.0, 175.0, 190.0, 205.0, 230.0, 300.0])
+def test_a_pass_abeam_is_settled_on_the_segments(lateral_m: float) -> None:
+    """Traffic coming down a line parallel to the route, ``lateral_m`` beside it, within the
+    look-ahead: the reachable sphere cannot settle it (the ownship could turn towards it), the
+    trajectory can once the pass is wide enough, and the decision is the check's either way.
+    The plain volume here is RS + margin_m (150 + 30 m), and the closest approach is the
+    lateral offset: the segment bound must leave 160 and 175 m to the check, which finds them
+    entered, and settle the passes beyond 181 m (the volume and the metre for rounding)."""
+    trk = tracks([[1200.0, lateral_m, 100.0]], [[-20.0, 0.0, 0.0]])
+    fast, slow = OptimalPlanner(CFG), CheckAlways(CFG)
+    a = fast.decide(now=0.0, own=own(), tracks=trk, route=north_route(length_m=8000.0))
+    b = slow.decide(now=0.0, own=own(), tracks=trk, route=north_route(length_m=8000.0))
+    assert a == b
+    assert fast.counters["bound_clear"] == 0
+    plain = CFG.safety.radius_m + CFG.planner.margin_m
+    assert fast.counters["segment_clear"] == (1 if lateral_m > plain + 1.0 else 0), fast.counters
+    assert bool(a.threats) == (lateral_m < plain)
+
+
+def test_a_changed_route_gets_its_own_frame() -> None:
+    """The planner keeps the last route's frame: a different route must not be judged on it."""
+    # head-on along a route bent 31 degrees to the right of north, 800 m out (inside the manoeuvre time)
+    u = np.array([1500.0, 900.0]) / np.hypot(1500.0, 900.0)
+    trk = tracks([[*(800.0 * u), 100.0]], [[*(-20.0 * u), 0.0]])
+    reused = OptimalPlanner(CFG)
+    first = reused.decide(now=0.0, own=own(), tracks=trk, route=north_route(length_m=8000.0))
+    bent = RouteContext(leg_start=Waypoint(north_m=0.0, east_m=0.0, alt_m=100.0),
+                        waypoints=(Waypoint(north_m=3000.0, east_m=1800.0, alt_m=100.0),))
+    a = reused.decide(now=0.5, own=own(), tracks=trk, route=bent)
+    b = OptimalPlanner(CFG).decide(now=0.5, own=own(), tracks=trk, route=bent)
+    assert first.action == "none" and a.action == "avoid"
+    assert a.plan is not None and b.plan is not None and a.plan.waypoints == b.plan.waypoints
 
 
 @pytest.mark.parametrize("speed_mps", [0.0, 20.0, 40.0])

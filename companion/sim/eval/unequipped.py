@@ -23,7 +23,7 @@ This module computes that run directly:
 
 The result is a :class:`~companion.sim.fastsim.FastSimResult` with the summary fields the
 evaluation reads, reduced by the same :func:`companion.sim.eval.runner.outcome`. Agreement with
-the simulated run is checked by ``tests/sim/test_unequipped_closed_form.py`` and measured at scale
+the simulated run is checked by ``tests/eval/test_unequipped_closed_form.py`` and measured at scale
 by ``python -m bench.unequipped``. Any other scenario (more legs, a climb, a multirotor, a start
 off the first waypoint, a speed change, pop-up traffic, a mission that would not complete within
 the duration) gets a reason from :func:`closed_form_reason` and is simulated instead.
