@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 from sim_vehicle.dynamics import G_MPS2, ControlCommand, VehicleParams, VehicleState, turn_radius_m
 
@@ -63,16 +64,24 @@ class LegProgress:
     distance_to_go_m: float
 
 
-def leg_progress(state: VehicleState, leg: Leg) -> LegProgress:
-    pn = state.north_m - leg.from_north_m
-    pe = state.east_m - leg.from_east_m
+def leg_offsets(leg: Leg, north_m: Any, east_m: Any) -> tuple[Any, Any]:
+    """Signed cross-track and along-track offsets (m) of positions from a leg of non-zero
+    length: floats, or arrays of positions, with the same operations either way (so an array's
+    figures are those :func:`leg_progress` gives each position)."""
     length = leg.length_m
-    to_go = math.hypot(leg.to_north_m - state.north_m, leg.to_east_m - state.east_m)
-    if length < 1e-6:
-        return LegProgress(cross_track_m=0.0, along_track_m=0.0, distance_to_go_m=to_go)
+    pn = north_m - leg.from_north_m
+    pe = east_m - leg.from_east_m
     un = (leg.to_north_m - leg.from_north_m) / length
     ue = (leg.to_east_m - leg.from_east_m) / length
-    return LegProgress(cross_track_m=-ue * pn + un * pe, along_track_m=un * pn + ue * pe, distance_to_go_m=to_go)
+    return -ue * pn + un * pe, un * pn + ue * pe
+
+
+def leg_progress(state: VehicleState, leg: Leg) -> LegProgress:
+    to_go = math.hypot(leg.to_north_m - state.north_m, leg.to_east_m - state.east_m)
+    if leg.length_m < 1e-6:
+        return LegProgress(cross_track_m=0.0, along_track_m=0.0, distance_to_go_m=to_go)
+    cross, along = leg_offsets(leg, state.north_m, state.east_m)
+    return LegProgress(cross_track_m=cross, along_track_m=along, distance_to_go_m=to_go)
 
 
 def leg_reached(state: VehicleState, leg: Leg, acceptance_radius_m: float, progress: LegProgress | None = None) -> bool:

@@ -190,20 +190,13 @@ class VehicleSim:
         inc[0] = s.t_s
         inc[1:] = DT_S
         t = np.add.accumulate(inc)[1:]
-        length = leg.length_m
-        un = (leg.to_north_m - leg.from_north_m) / length
-        ue = (leg.to_east_m - leg.from_east_m) / length
-        pn = north - leg.from_north_m
-        pe = east - leg.from_east_m
-        p0 = guidance.leg_progress(s, leg)
-        cross = -ue * pn + un * pe
-        if not bool(np.all(cross == p0.cross_track_m)):
+        cross, along = guidance.leg_offsets(leg, north, east)
+        if not bool(np.all(cross == guidance.leg_progress(s, leg).cross_track_m)):
             return 0
         # No step may reach the leg's end (sequencing is per step): a metre's allowance for the
         # difference between numpy's and math's hypot.
         to_go = np.hypot(leg.to_north_m - north, leg.to_east_m - east)
-        along = un * pn + ue * pe
-        if bool(np.any(to_go <= nav.acceptance_radius_m + 1.0)) or bool(np.any(along >= length - 1.0)):
+        if bool(np.any(to_go <= nav.acceptance_radius_m + 1.0)) or bool(np.any(along >= leg.length_m - 1.0)):
             return 0
         self._record_truth_steps(t, north, east, s)
         self.state = VehicleState(

@@ -884,13 +884,9 @@ class OptimalPlanner:
         settles."""
         return self.cfg.planner.commit_growth_mps * ta.velocity_error_factor
 
-    def _check(self, own: OwnState, paths: list, ta: TrackArrays):  # noqa: ANN202
-        """Check ``paths`` over the encounter horizon; separation statistics within ``H``."""
-        segs = segments_for(own, paths, self.limits, self.encounter_horizon_s)
-        return segs, self._check_segments(segs, ta)
-
     def _check_segments(self, segs: Segments, ta: TrackArrays):  # noqa: ANN202
-        """:meth:`_check` of the trajectories ``segs`` already built."""
+        """Check the trajectories ``segs`` (built over the encounter horizon); separation
+        statistics within ``H``."""
         return self._clearance(
             segs, ta, ta.inflate + self.cfg.planner.margin_m,
             extra_m=self.commit_extra_m, extra_growth_mps=self._commit_growth(ta), margin_horizon_s=self.horizon_s,
@@ -1168,37 +1164,34 @@ class OptimalPlanner:
             return Decision(action="restore", plan=None, threats=threats, level=level)
         return self._replan(now, own, route, frame, ta, v, nominal_entry, threats, level, plan_margin)
 
-    def _paths_surely_clear(self, own: OwnState, paths: list, ta: TrackArrays) -> bool:
-        """Whether a bound (:meth:`_surely_clear`) proves what :meth:`_check` of ``paths`` would
-        find when it leads to no decision beyond none, keep or restore: the route (``paths[0]``)
-        entered by no track within ``H`` (inflated as the check inflates), and with a plan active
-        (``paths[1]``) the route clear of the commit volume too up to the guard past ``H``, and
-        the plan clear within ``H``. Most cycles of a flight have traffic in the encounter
-        horizon that cannot reach the route within ``H`` (before a conflict, and once it is
-        behind), and the check is the largest part of such a cycle."""
-        pc = self.cfg.planner
+    def _proof_targets(self, ta: TrackArrays) -> list[tuple[int, NDArray[np.float64], float]]:
+        """What a bound must prove absent for the check's answer to lead to no decision beyond
+        none, keep or restore, as ``(path row, inflation (n,) m, horizon s)``: the route
+        (row 0) entered by no track within ``H`` (inflated as the check inflates), and with a
+        plan active (row 1) the route clear of the commit volume too up to the guard past ``H``,
+        and the plan clear within ``H``."""
         H = self.horizon_s
-        plain = ta.inflate + pc.margin_m
+        plain = ta.inflate + self.cfg.planner.margin_m
         if self.plan is None:
-            return self._surely_clear(own, paths[0], ta, plain, H)
+            return [(0, plain, H)]
         # the commit volume grows with the time of the pair's closest approach on a segment,
         # which is at most the end of the encounter horizon
         commit = plain + self.commit_extra_m + self._commit_growth(ta) * self.encounter_horizon_s
-        return (self._surely_clear(own, paths[0], ta, commit, H + self.commit_guard_s)
-                and self._surely_clear(own, paths[1], ta, plain, H))
+        return [(0, commit, H + self.commit_guard_s), (1, plain, H)]
+
+    def _paths_surely_clear(self, own: OwnState, paths: list, ta: TrackArrays) -> bool:
+        """Whether a bound (:meth:`_surely_clear`) proves what the check of ``paths`` would
+        find when it leads to no decision beyond none, keep or restore (:meth:`_proof_targets`).
+        Most cycles of a flight have traffic in the encounter horizon that cannot reach the route
+        within ``H`` (before a conflict, and once it is behind), and the check is the largest
+        part of such a cycle."""
+        return all(self._surely_clear(own, paths[k], ta, inflate, h) for k, inflate, h in self._proof_targets(ta))
 
     def _paths_segments_clear(self, segs: Segments, ta: TrackArrays) -> bool:
         """:meth:`_paths_surely_clear`'s proof made on the trajectories ``segs`` (row 0 the route,
         row 1 the plan when one is active) instead of on everywhere the ownship could reach:
-        :meth:`_segments_surely_clear` with the same volumes and horizons."""
-        pc = self.cfg.planner
-        H = self.horizon_s
-        plain = ta.inflate + pc.margin_m
-        if self.plan is None:
-            return self._segments_surely_clear(segs, 0, ta, plain, H)
-        commit = plain + self.commit_extra_m + self._commit_growth(ta) * self.encounter_horizon_s
-        return (self._segments_surely_clear(segs, 0, ta, commit, H + self.commit_guard_s)
-                and self._segments_surely_clear(segs, 1, ta, plain, H))
+        :meth:`_segments_surely_clear` for the same :meth:`_proof_targets`."""
+        return all(self._segments_surely_clear(segs, k, ta, inflate, h) for k, inflate, h in self._proof_targets(ta))
 
     def _segments_surely_clear(self, segs: Segments, k: int, ta: TrackArrays, inflate_m: NDArray[np.float64],
                                horizon_s: float) -> bool:

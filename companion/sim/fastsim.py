@@ -112,14 +112,14 @@ def _route_polyline(scenario: Any) -> np.ndarray:
 
 
 def _max_distance_to_polyline(points: list[tuple[float, float]], poly: np.ndarray) -> float:
-    """The largest :func:`_distance_to_polyline` of the ``points`` (0 without any): the same
-    arithmetic for all of them at once (the dot products written out as ``a0 b0 + a1 b1``, which
-    is what the per-point ``einsum`` computes over two columns), so the same figure."""
+    """The largest horizontal distance (m) of the ``points`` (north, east) from the polyline
+    ``poly`` ``(M, 2)`` (0 without any): each point's distance to the nearest point of every
+    leg, all points at once."""
     if not points:
         return 0.0
     p = np.asarray(points, dtype=float)  # (P, 2)
     if len(poly) == 1:
-        return float(np.max(np.hypot(p[:, 0] - poly[0, 0], p[:, 1] - poly[0, 1])))
+        return max(math.hypot(n - poly[0, 0], e - poly[0, 1]) for n, e in points)
     a = poly[:-1]
     ab = poly[1:] - a
     denom = np.maximum(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1], 1e-12)  # (M,)
@@ -129,19 +129,6 @@ def _max_distance_to_polyline(points: list[tuple[float, float]], poly: np.ndarra
     c0 = a[None, :, 0] + ab[None, :, 0] * u
     c1 = a[None, :, 1] + ab[None, :, 1] * u
     return float(np.max(np.min(np.hypot(p[:, 0:1] - c0, p[:, 1:2] - c1), axis=1)))
-
-
-def _distance_to_polyline(p: tuple[float, float], poly: np.ndarray) -> float:
-    if len(poly) == 1:
-        return math.hypot(p[0] - poly[0, 0], p[1] - poly[0, 1])
-    a = poly[:-1]
-    b = poly[1:]
-    ab = b - a
-    ap = np.asarray(p) - a
-    denom = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-    u = np.clip(np.einsum("ij,ij->i", ap, ab) / denom, 0.0, 1.0)
-    closest = a + ab * u[:, None]
-    return float(np.min(np.hypot(*(np.asarray(p) - closest).T)))
 
 
 class _Loop:

@@ -8,6 +8,7 @@ they exist (the per-geometry closed-loop separation tests live in tests/planner/
 from __future__ import annotations
 
 import importlib.util
+import math
 import json
 from pathlib import Path
 from typing import Any
@@ -267,11 +268,25 @@ def test_cli_config_before_subcommand(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "vs RS 400 m" in capsys.readouterr().out
 
 
+def _per_point_distance(p: tuple[float, float], poly: np.ndarray) -> float:
+    """The per-point distance the fast-time loop computed in every cycle before the reduction at
+    the end of a run (kept here as the reference)."""
+    if len(poly) == 1:
+        return math.hypot(p[0] - poly[0, 0], p[1] - poly[0, 1])
+    a = poly[:-1]
+    ab = poly[1:] - a
+    ap = np.asarray(p) - a
+    denom = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+    u = np.clip(np.einsum("ij,ij->i", ap, ab) / denom, 0.0, 1.0)
+    closest = a + ab * u[:, None]
+    return float(np.min(np.hypot(*(np.asarray(p) - closest).T)))
+
+
 def test_the_largest_deviation_is_the_per_point_one() -> None:
     """The run's ``max_path_deviation_m`` is reduced once at the end over every cycle's position
     (``_max_distance_to_polyline``): the same figure, bit for bit, as the largest of the
     per-point distances it replaced, on routes of one point, one leg and several."""
-    from companion.sim.fastsim import _distance_to_polyline, _max_distance_to_polyline
+    from companion.sim.fastsim import _max_distance_to_polyline
 
     rng = np.random.default_rng(11)
     for n_vertices in (1, 2, 5):
@@ -280,5 +295,5 @@ def test_the_largest_deviation_is_the_per_point_one() -> None:
             if n_vertices == 5:
                 poly[2] = poly[1]  # a zero-length leg
             pts = [tuple(p) for p in rng.uniform(-4000.0, 4000.0, (int(rng.integers(1, 50)), 2))]
-            assert _max_distance_to_polyline(pts, poly) == max(_distance_to_polyline(p, poly) for p in pts)
+            assert _max_distance_to_polyline(pts, poly) == max(_per_point_distance(p, poly) for p in pts)
     assert _max_distance_to_polyline([], np.zeros((2, 2))) == 0.0

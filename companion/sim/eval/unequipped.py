@@ -38,7 +38,7 @@ import numpy as np
 
 from companion.config import CompanionConfig
 from companion.core.model import MAV_CMD_NAV_WAYPOINT
-from companion.sim.fastsim import FastSimResult, _distance_to_polyline, _route_polyline, effective_config
+from companion.sim.fastsim import FastSimResult, _max_distance_to_polyline, _route_polyline, effective_config
 
 
 def closed_form_reason(scenario: Any, cfg: CompanionConfig, flavour: str = "ardupilot") -> str | None:
@@ -149,8 +149,7 @@ def fly_unequipped(scenario: Any, cfg: CompanionConfig | None = None, *,
     poly = _route_polyline(scenario)
     # The loop measures the deviation at each decision cycle; before completion the vehicle is
     # on the leg (distance 0), so only the cycles after it can add anything.
-    dev = max((_distance_to_polyline((own[k, 0], own[k, 1]), poly) for k in range(spc, k_end + 1, spc) if k > k_done),
-              default=0.0)
+    dev = _max_distance_to_polyline([(own[k, 0], own[k, 1]) for k in range(spc, k_end + 1, spc) if k > k_done], poly)
     summary: dict[str, Any] = {
         "scenario": scenario.name,
         "sim_time_s": round(float(times[-1]), 3),
